@@ -1,0 +1,54 @@
+"""The one switch between compiled and plain-Python hot code.
+
+Every hot function in acrolearn is written once, as a plain Python function that
+numba can compile, and decorated with :func:`njit` from here.  When numba is
+installed and ``ACROLEARN_DISABLE_JIT`` (or numba's own ``NUMBA_DISABLE_JIT``) is not
+set, the functions are compiled; otherwise they run as ordinary Python (the rig,
+a Raspberry Pi without numba, runs them that way).  The undecorated function of a
+compiled one is always available as ``func.py_func``; tests compare both paths.
+"""
+
+from __future__ import annotations
+
+import os
+
+__all__ = ["njit", "NUMBA_AVAILABLE", "JIT_ENABLED", "py_func"]
+
+_disabled = os.environ.get("ACROLEARN_DISABLE_JIT", "0") not in ("", "0") or os.environ.get(
+    "NUMBA_DISABLE_JIT", "0"
+) not in ("", "0")
+
+try:  # pragma: no cover - exercised by the environment, not by a branch test
+    import numba as _numba
+
+    NUMBA_AVAILABLE = True
+except ImportError:  # pragma: no cover
+    _numba = None
+    NUMBA_AVAILABLE = False
+
+JIT_ENABLED = NUMBA_AVAILABLE and not _disabled
+
+
+def njit(func=None, **kwargs):
+    """Compile ``func`` with ``numba.njit(cache=True)`` when available, else return it.
+
+    The plain function gets a ``py_func`` attribute pointing to itself so that callers
+    can always reach the uncompiled path.
+    """
+
+    def wrap(f):
+        if JIT_ENABLED:
+            opts = {"cache": True, "nogil": True}
+            opts.update(kwargs)
+            return _numba.njit(**opts)(f)
+        f.py_func = f
+        return f
+
+    if func is None:
+        return wrap
+    return wrap(func)
+
+
+def py_func(f):
+    """The plain-Python version of a hot function (itself when it is not compiled)."""
+    return getattr(f, "py_func", f)

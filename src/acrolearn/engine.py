@@ -1,0 +1,465 @@
+"""The engine: one compiled episode loop, runs of many episodes, many runs in parallel.
+
+:func:`run_episode` composes the hot functions of the plant, actuator, grid, task and
+learner into a single compiled loop.  :func:`train_run` drives one run (episodes plus the
+learner's episode-end policy iteration); :func:`train` runs many independent runs on all
+cores.  A run depends only on its configuration and its seed (``run.seed + run index``):
+its learning curve is bit-identical whatever is batched beside it and however many
+workers run.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._jit import njit
+from ._numerics import sincos
+from .actuators import (AMAX, DT, MODEL, NSUB, PAPER, USTART, VMAX, action_codes, actuator_array,
+                        actuator_step, apply_action)
+from .config import Config
+from .grid import TERMINAL, grid_array, state_index, wrap_angle
+from .learner import TabularModel
+from .plant import momentum_jump, plant_array, rk4_step
+from .tasks import AFTER_STEP, ABSORBING, PENALTY, START_TH, TERM_MODEL, energy_and_reward, task_array
+
+# per-episode statistics written by run_episode
+ST_SUM_R = 0  # sum of rewards (LC = ST_SUM_R / steps)
+ST_SUM_E = 1  # sum of the task energy E (h or H~)
+ST_EXITS = 2  # grid exits
+ST_SUM_R_AFTER = 3  # sum of rewards at steps >= AFTER_STEP
+ST_N_AFTER = 4
+ST_SUM_ABS_OM = 5  # sum |theta_d|
+ST_MAX_E = 6
+ST_TRAVEL = 7  # elbow travel [rad]
+ST_SUM_R_BEFORE = 8  # sum of rewards at steps < AFTER_STEP
+ST_EXPLORED = 9  # exploratory (random) decisions
+ST_SUM_E_AFTER = 10
+STATS_SIZE = 11
+
+REC_FIELDS = ("t", "theta", "theta_d", "u", "energy", "reward")
+_U32 = 2.0**-32
+
+
+@njit
+def run_episodes(P, A, G, T, actions, policies, eps, states, raw, n_steps,
+                 log_s, log_a, log_s2, log_r, rec_every, rec, stats):
+    """One episode of ``n_steps`` control steps for each of B independent runs, in lockstep.
+
+    Run b acts greedily on ``policies[b]`` except with probability ``eps``.  ``states[b]`` =
+    [theta, theta_d, u, u_d, setpoint] is read and written back.  ``raw[b]`` holds
+    ``ceil(n_steps/2)`` raw 64-bit draws of run b's generator; each gives two 32-bit
+    uniforms, one per step (a uniform below eps also picks the random action).
+    Transitions go to ``log_*[b]``; every ``rec_every``-th step (0: none) to ``rec[b]``.
+
+    The runs never interact: stepping them together only lets the CPU overlap their
+    independent arithmetic.  A step whose elbow moves at one constant speed for the whole
+    step (every a1/a2/a3 step of the rate-limited models) takes the batched path, one
+    :func:`rk4_step` per RK4 sub-step with sin/cos carried from the previous step
+    (re-anchored exactly every 256 steps); any other step takes
+    :func:`actuator_step`.  Which path a step takes depends on that run alone, so a run's
+    results do not depend on what it is batched with.  Returns the number of records.
+    """
+    B = states.shape[0]
+    n_actions = actions.shape[0]
+    terminal = int(G[TERMINAL])
+    after = int(T[AFTER_STEP])
+    dt = A[DT]
+    v = A[VMAX]
+    nsub = int(A[NSUB])
+    h = dt / nsub
+    rate_limited = A[MODEL] == PAPER or A[AMAX] == math.inf
+    jumps = A[MODEL] != PAPER
+    vdt_lo = v * dt * (1.0 - 1e-9)
+    vdt_hi = v * dt * (1.0 + 1e-9)
+    mask = np.uint64(0xFFFFFFFF)
+    sh = np.uint64(32)
+    th = np.empty(B)
+    om = np.empty(B)
+    u = np.empty(B)
+    w = np.empty(B)
+    c = np.empty(B)
+    st = np.empty(B)
+    ct = np.empty(B)
+    su = np.empty(B)
+    cu = np.empty(B)
+    ws = np.empty(B)
+    th_n = np.empty(B)
+    om_n = np.empty(B)
+    st_n = np.empty(B)
+    ct_n = np.empty(B)
+    su_n = np.empty(B)
+    cu_n = np.empty(B)
+    ae = np.empty(B)
+    fast = np.zeros(B, dtype=np.bool_)
+    s = np.empty(B, dtype=np.int64)
+    max_e = np.full(B, -1e300)
+    for b in range(B):
+        th[b] = states[b, 0]
+        om[b] = states[b, 1]
+        u[b] = states[b, 2]
+        w[b] = states[b, 3]
+        c[b] = states[b, 4]
+        s[b] = state_index(th[b], om[b], G)
+        for k in range(STATS_SIZE):
+            stats[b, k] = 0.0
+    nrec = 0
+    for t in range(n_steps):
+        anchor = (t & 255) == 0
+        # -- decide: action, setpoint, which integration path ----------------
+        for b in range(B):
+            if anchor:
+                st[b], ct[b] = sincos(th[b])
+                su[b], cu[b] = sincos(u[b])
+            x = raw[b, t >> 1]
+            if t & 1:
+                bits = x & mask
+            else:
+                bits = x >> sh
+            r_u = float(bits) * _U32
+            if r_u < eps:
+                ai = int(r_u / eps * n_actions)
+                if ai >= n_actions:
+                    ai = n_actions - 1
+                stats[b, ST_EXPLORED] += 1.0
+            else:
+                ai = policies[b, s[b]]
+            log_a[b, t] = ai
+            cb = apply_action(actions[ai], c[b], A)
+            c[b] = cb
+            e = cb - u[b]
+            a_e = abs(e)
+            ae[b] = a_e
+            if rate_limited and (a_e <= 1e-12 or a_e >= vdt_lo) and abs(om[b]) * h < 0.2:
+                wsb = 0.0
+                if a_e > 1e-12:
+                    wsb = v if e > 0 else -v
+                if jumps and w[b] != wsb:
+                    om[b] += momentum_jump(u[b], wsb - w[b], P)
+                ws[b] = wsb
+                fast[b] = True
+            else:
+                ws[b] = 0.0
+                fast[b] = False
+        # -- integrate the constant-speed steps together (results used if fast) -
+        for b in range(B):
+            th_n[b] = th[b]
+            om_n[b] = om[b]
+            st_n[b] = st[b]
+            ct_n[b] = ct[b]
+            su_n[b] = su[b]
+            cu_n[b] = cu[b]
+        for k in range(nsub):
+            for b in range(B):
+                th_n[b], om_n[b], st_n[b], ct_n[b], su_n[b], cu_n[b] = rk4_step(
+                    th_n[b], om_n[b], st_n[b], ct_n[b], su_n[b], cu_n[b], ws[b], 0.0, h, P)
+        # -- finish: other steps, state index, reward, log, statistics --------
+        for b in range(B):
+            u_old = u[b]
+            if fast[b]:
+                th[b] = th_n[b]
+                om[b] = om_n[b]
+                st[b] = st_n[b]
+                ct[b] = ct_n[b]
+                su[b] = su_n[b]
+                cu[b] = cu_n[b]
+                if ws[b] == 0.0 or ae[b] <= vdt_hi:
+                    u[b] = c[b]
+                else:
+                    u[b] = u[b] + ws[b] * dt
+                w[b] = ws[b]
+            else:
+                th[b], om[b], u[b], w[b], st[b], ct[b] = actuator_step(th[b], om[b], u[b], w[b], c[b], P, A)
+                su[b], cu[b] = sincos(u[b])
+            th[b] = wrap_angle(th[b])
+            stats[b, ST_TRAVEL] += abs(u[b] - u_old)
+            s2 = state_index(th[b], om[b], G)
+            e, r = energy_and_reward(om[b], ct[b], T)
+            if s2 == terminal:
+                r = T[PENALTY]
+                stats[b, ST_EXITS] += 1.0
+            log_s[b, t] = s[b]
+            log_s2[b, t] = s2
+            log_r[b, t] = r
+            stats[b, ST_SUM_R] += r
+            stats[b, ST_SUM_E] += e
+            stats[b, ST_SUM_ABS_OM] += abs(om[b])
+            if e > max_e[b]:
+                max_e[b] = e
+            if t >= after:
+                stats[b, ST_SUM_R_AFTER] += r
+                stats[b, ST_SUM_E_AFTER] += e
+                stats[b, ST_N_AFTER] += 1.0
+            else:
+                stats[b, ST_SUM_R_BEFORE] += r
+            if rec_every > 0 and t % rec_every == 0 and nrec < rec.shape[1]:
+                rec[b, nrec, 0] = (t + 1) * dt
+                rec[b, nrec, 1] = th[b]
+                rec[b, nrec, 2] = om[b]
+                rec[b, nrec, 3] = u[b]
+                rec[b, nrec, 4] = e
+                rec[b, nrec, 5] = r
+            if s2 == terminal:
+                # link 1 restarts at rest (zero energy); the elbow keeps its angle, at rest
+                th[b] = 0.0
+                om[b] = 0.0
+                w[b] = 0.0
+                st[b] = 0.0
+                ct[b] = 1.0
+                s[b] = state_index(0.0, 0.0, G)
+            else:
+                s[b] = s2
+        if rec_every > 0 and t % rec_every == 0 and nrec < rec.shape[1]:
+            nrec += 1
+    for b in range(B):
+        stats[b, ST_MAX_E] = max_e[b]
+        states[b, 0] = th[b]
+        states[b, 1] = om[b]
+        states[b, 2] = u[b]
+        states[b, 3] = w[b]
+        states[b, 4] = c[b]
+    return nrec
+
+
+# ----------------------------------------------------------------------------- runs
+@dataclass
+class Compiled:
+    """The packed arrays of a configuration, as the hot code reads them."""
+
+    P: np.ndarray
+    A: np.ndarray
+    G: np.ndarray
+    T: np.ndarray
+    actions: np.ndarray
+    n_states: int
+    n_steps: int
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> "Compiled":
+        return cls(
+            P=plant_array(cfg.plant_params),
+            A=actuator_array(cfg.actuator, cfg.run.dt, cfg.run.substeps),
+            G=grid_array(cfg.grid),
+            T=task_array(cfg),
+            actions=action_codes(cfg.actuator.actions),
+            n_states=cfg.grid.n_states,
+            n_steps=cfg.run.steps_per_episode,
+        )
+
+
+EPISODE_COLUMNS = (
+    "episode", "mean_reward", "mean_energy", "grid_exits", "mean_reward_after", "mean_reward_before",
+    "mean_energy_after", "mean_abs_thetad", "max_energy", "elbow_travel", "explored",
+    "pi_iterations", "pi_seconds", "episode_seconds_wall",
+)
+
+
+@dataclass
+class RunResult:
+    """What one run produced: per-episode metrics, the final model, recordings, timings."""
+
+    run: int
+    seed: int
+    episodes: dict[str, np.ndarray]
+    model: TabularModel
+    recordings: dict[int, np.ndarray] = field(default_factory=dict)
+    wall_seconds: float = 0.0
+    kernel_seconds: float = 0.0
+    merge_seconds: float = 0.0
+    pi_seconds: float = 0.0
+    steps: int = 0
+
+    @property
+    def steps_per_second(self) -> float:
+        return self.steps / self.wall_seconds if self.wall_seconds > 0 else float("nan")
+
+
+def _recorded(cfg: Config) -> set[int]:
+    n = cfg.run.episodes
+    out = set()
+    for e in cfg.run.record_episodes:
+        k = e if e > 0 else n + 1 + e
+        if 1 <= k <= n:
+            out.add(k)
+    return out
+
+
+def train_batch(cfg: Config, runs: list[int], progress=None) -> list[RunResult]:
+    """Train the runs ``runs`` of ``cfg`` from scratch, stepped together in one process.
+
+    Run r uses the generator ``np.random.default_rng(cfg.run.seed + r)`` and nothing else
+    random, so its results do not depend on which runs share the batch.
+    """
+    t_start = time.perf_counter()
+    runs = list(runs)
+    B = len(runs)
+    c = Compiled.from_config(cfg)
+    n_actions = len(c.actions)
+    n_steps = c.n_steps
+    rngs = [np.random.default_rng(cfg.run.seed + r) for r in runs]
+    models = [TabularModel(c.n_states, n_actions, cfg.learner.successor_slots) for _ in runs]
+    policies = np.zeros((B, c.n_states), dtype=np.int64)
+    log_s = np.empty((B, n_steps), dtype=np.int64)
+    log_a = np.empty((B, n_steps), dtype=np.int64)
+    log_s2 = np.empty((B, n_steps), dtype=np.int64)
+    log_r = np.empty((B, n_steps), dtype=np.float64)
+    raw = np.empty((B, (n_steps + 1) // 2), dtype=np.uint64)
+    rec_every = cfg.run.record_every
+    rec_buf = np.empty((B, n_steps // rec_every + 1, len(REC_FIELDS)))
+    empty_rec = np.empty((B, 0, len(REC_FIELDS)))
+    stats = np.zeros((B, STATS_SIZE))
+    states = np.zeros((B, 5))
+    record = _recorded(cfg)
+    restart = bool(c.T[TERM_MODEL] != ABSORBING)
+    terminal = int(c.G[TERMINAL])
+    E = cfg.run.episodes
+    cols = [{k: np.zeros(E) for k in EPISODE_COLUMNS} for _ in runs]
+    recordings: list[dict[int, np.ndarray]] = [{} for _ in runs]
+    kern = 0.0
+    merge_t = np.zeros(B)
+    pi_t = np.zeros(B)
+    n_after = max(n_steps - int(c.T[AFTER_STEP]), 0)
+    nb = n_steps - n_after
+    for ep in range(E):
+        t0 = time.perf_counter()
+        for b, rng in enumerate(rngs):
+            th0 = (2.0 * rng.random() - 1.0) * c.T[START_TH]
+            states[b] = (wrap_angle(th0), 0.0, c.A[USTART], 0.0, c.A[USTART])
+            raw[b] = rng.bit_generator.random_raw(raw.shape[1])
+        rec_on = (ep + 1) in record
+        nrec = run_episodes(c.P, c.A, c.G, c.T, c.actions, policies, cfg.learner.epsilon, states, raw, n_steps,
+                            log_s, log_a, log_s2, log_r, rec_every if rec_on else 0,
+                            rec_buf if rec_on else empty_rec, stats)
+        t1 = time.perf_counter()
+        kern += t1 - t0
+        for b, model in enumerate(models):
+            ta = time.perf_counter()
+            if rec_on:
+                recordings[b][ep + 1] = rec_buf[b, :nrec].copy()
+            model.merge(log_s[b], log_a[b], log_s2[b], log_r[b], n_steps, terminal, restart)
+            tb = time.perf_counter()
+            pi = model.policy_iteration(cfg.learner.gamma, cfg.learner.evaluation, cfg.learner.tol,
+                                        cfg.learner.max_policy_iterations)
+            policies[b] = model.policy
+            tc = time.perf_counter()
+            merge_t[b] += tb - ta
+            pi_t[b] += tc - tb
+            st = stats[b]
+            col = cols[b]
+            col["episode"][ep] = ep + 1
+            col["mean_reward"][ep] = st[ST_SUM_R] / n_steps
+            col["mean_energy"][ep] = st[ST_SUM_E] / n_steps
+            col["grid_exits"][ep] = st[ST_EXITS]
+            col["mean_reward_after"][ep] = st[ST_SUM_R_AFTER] / n_after if n_after else math.nan
+            col["mean_reward_before"][ep] = st[ST_SUM_R_BEFORE] / nb if nb else math.nan
+            col["mean_energy_after"][ep] = st[ST_SUM_E_AFTER] / n_after if n_after else math.nan
+            col["mean_abs_thetad"][ep] = st[ST_SUM_ABS_OM] / n_steps
+            col["max_energy"][ep] = st[ST_MAX_E]
+            col["elbow_travel"][ep] = st[ST_TRAVEL]
+            col["explored"][ep] = st[ST_EXPLORED]
+            col["pi_iterations"][ep] = pi["iterations"]
+            col["pi_seconds"][ep] = pi["seconds"]
+            col["episode_seconds_wall"][ep] = (t1 - t0) / B + (tc - ta)
+        if progress is not None:
+            for r in runs:
+                progress(r, ep + 1)
+    wall = time.perf_counter() - t_start
+    out = []
+    for b, r in enumerate(runs):
+        out.append(RunResult(run=r, seed=cfg.run.seed + r, episodes=cols[b], model=models[b],
+                             recordings=recordings[b], wall_seconds=wall / B, kernel_seconds=kern / B,
+                             merge_seconds=float(merge_t[b]), pi_seconds=float(pi_t[b]), steps=E * n_steps))
+    return out
+
+
+def train_run(cfg: Config, run: int = 0, progress=None) -> RunResult:
+    """Train run ``run`` of ``cfg`` alone (seed = run.seed + run)."""
+    return train_batch(cfg, [run], progress)[0]
+
+
+# ----------------------------------------------------------------------------- parallel
+_QUEUE = None
+
+
+def _worker_init(queue):
+    global _QUEUE
+    _QUEUE = queue
+
+
+def _worker_run(cfg_toml: str, runs: list[int]) -> list[RunResult]:
+    cfg = Config.from_toml(cfg_toml)
+
+    def report(r, ep):
+        if _QUEUE is not None:
+            _QUEUE.put((r, ep))
+
+    return train_batch(cfg, runs, progress=report)
+
+
+def default_workers() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover
+        return max(1, os.cpu_count() or 1)
+
+
+def batches(runs: list[int], workers: int, max_batch: int = 8) -> list[list[int]]:
+    """Split runs into at least ``workers`` batches of at most ``max_batch`` runs."""
+    n = max(workers, -(-len(runs) // max_batch))
+    n = min(n, len(runs)) or 1
+    return [runs[i::n] for i in range(n)]
+
+
+def train(cfg: Config, runs: list[int] | None = None, workers: int | None = None, progress=None,
+          max_batch: int = 8) -> list[RunResult]:
+    """Train the runs ``runs`` (default ``range(cfg.run.runs)``) of ``cfg`` on ``workers`` processes.
+
+    Runs are stepped together in batches of up to ``max_batch`` per process (a run's
+    results do not depend on its batch).  ``progress(run, episodes_done)`` is called in
+    this process as episodes finish.  Results come back ordered by run index.
+    """
+    runs = list(range(cfg.run.runs)) if runs is None else list(runs)
+    workers = min(default_workers() if workers is None else workers, len(runs)) or 1
+    groups = batches(runs, workers, max_batch)
+    if workers == 1:
+        results = {}
+        for g in groups:
+            for res in train_batch(cfg, g, progress=progress):
+                results[res.run] = res
+        return [results[r] for r in runs]
+    import multiprocessing as mp
+    import queue as _q
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("MKL_NUM_THREADS", "1")
+    ctx = mp.get_context("spawn")
+    manager = ctx.Manager() if progress is not None else None
+    q = manager.Queue() if manager is not None else None
+    text = cfg.to_toml()
+    results: dict[int, RunResult] = {}
+    try:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
+                                 initargs=(q,)) as ex:
+            pending = {ex.submit(_worker_run, text, g) for g in groups}
+            while pending:
+                done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+                for f in done:
+                    for res in f.result():
+                        results[res.run] = res
+                if q is not None:
+                    while True:
+                        try:
+                            r, ep = q.get_nowait()
+                        except _q.Empty:
+                            break
+                        progress(r, ep)
+    finally:
+        if manager is not None:
+            manager.shutdown()
+    return [results[r] for r in runs]

@@ -1,0 +1,274 @@
+"""The paper's model-based tabular learner (Section REINFORCEMENT LEARNING FRAMEWORK).
+
+During an episode every transition (s, a, s', r) is logged; at the episode's end the
+counts N(s, a, s') and reward sums are updated from the log, giving
+P(s'|s, a) = N(s, a, s') / N(s, a) and R(s, a) = sum r / N(s, a), and policy iteration
+(warm-started from the previous episode's values and policy) computes the greedy policy
+for the next episode.  Rewards are <= 0 and the learner maximises the expected
+discounted return (SPEC-NOTES item 2); a pair (s, a) never tried has q = 0, which makes
+untried actions optimistic.
+
+The model is stored sparsely as a fixed-width successor list per (s, a) row (``succ``,
+``cnt``, ``nk`` slots used), grown when a row fills up; rows are laid out s-major
+(row = s * n_actions + a) so the policy-iteration sweeps read memory in order.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ._jit import njit
+
+
+# ----------------------------------------------------------------------------- kernels
+def _grow(succ, cnt, width):
+    ns = np.full((succ.shape[0], width), -1, dtype=succ.dtype)
+    nc = np.zeros((succ.shape[0], width), dtype=cnt.dtype)
+    ns[:, : succ.shape[1]] = succ
+    nc[:, : cnt.shape[1]] = cnt
+    return ns, nc
+
+
+@njit
+def _fits(succ, nk, sa, s2):
+    m = nk[sa]
+    if m < succ.shape[1]:
+        return True
+    for j in range(m):
+        if succ[sa, j] == s2:
+            return True
+    return False
+
+
+@njit
+def _add(succ, cnt, nk, nsa, rsum, sa, s2, r):
+    """Count one transition (the row must have room, see :func:`_fits`)."""
+    m = nk[sa]
+    nsa[sa] += 1
+    rsum[sa] += r
+    for j in range(m):
+        if succ[sa, j] == s2:
+            cnt[sa, j] += 1
+            return
+    succ[sa, m] = s2
+    cnt[sa, m] = 1
+    nk[sa] = m + 1
+
+
+@njit
+def merge_log(succ, cnt, nk, nsa, rsum, log_s, log_a, log_s2, log_r, start, n, n_actions, terminal, restart):
+    """Fold transitions ``start..n-1`` of an episode's log into the counts.
+
+    With ``restart`` the terminal state's successor is the state the plant restarted in
+    (the next logged state), recorded for every action, with reward 0.  Returns -1 when
+    done, or the index of the first transition whose successor row is full (the caller
+    widens the rows and calls again from there).
+    """
+    for i in range(start, n):
+        s = log_s[i]
+        s2 = log_s2[i]
+        sa = s * n_actions + log_a[i]
+        rs = restart and s2 == terminal and i + 1 < n
+        if not _fits(succ, nk, sa, s2):
+            return i
+        if rs:
+            nxt = log_s[i + 1]
+            for a in range(n_actions):
+                if not _fits(succ, nk, terminal * n_actions + a, nxt):
+                    return i
+        _add(succ, cnt, nk, nsa, rsum, sa, s2, log_r[i])
+        if rs:
+            nxt = log_s[i + 1]
+            for a in range(n_actions):
+                _add(succ, cnt, nk, nsa, rsum, terminal * n_actions + a, nxt, 0.0)
+    return -1
+
+
+@njit
+def q_values(succ, cnt, nk, nsa, rsum, v, gamma, n_actions, q):
+    """q(s, a) = R(s, a) + gamma * sum_s' P(s'|s, a) v(s'); 0 for untried pairs."""
+    ns = v.shape[0]
+    for s in range(ns):
+        for a in range(n_actions):
+            sa = s * n_actions + a
+            n = nsa[sa]
+            if n == 0:
+                q[s, a] = 0.0
+                continue
+            acc = 0.0
+            for j in range(nk[sa]):
+                acc += cnt[sa, j] * v[succ[sa, j]]
+            q[s, a] = (rsum[sa] + gamma * acc) / n
+    return q
+
+
+@njit
+def improve_policy(q, policy):
+    """Greedy policy of q; ties keep the current action, else the lowest index.
+
+    Returns the number of states whose action changed.
+    """
+    ns, na = q.shape
+    changed = 0
+    for s in range(ns):
+        cur = policy[s]
+        best = cur
+        bq = q[s, cur]
+        for a in range(na):
+            if q[s, a] > bq + 1e-12 * (1.0 + abs(bq)):
+                bq = q[s, a]
+                best = a
+        if best != cur:
+            policy[s] = best
+            changed += 1
+    return changed
+
+
+@njit
+def policy_matrix(succ, cnt, nk, nsa, rsum, policy, gamma, n_actions, indptr, indices, data, b):
+    """CSR rows of (I - gamma P_pi) and the right-hand side R_pi; returns nnz.
+
+    Each row holds the diagonal first; a state whose policy action is untried gets the
+    row of v(s) = 0.  Written as the transpose in CSC terms by the caller.
+    """
+    ns = policy.shape[0]
+    pos = 0
+    for s in range(ns):
+        indptr[s] = pos
+        sa = s * n_actions + policy[s]
+        n = nsa[sa]
+        diag = pos
+        indices[pos] = s
+        data[pos] = 1.0
+        pos += 1
+        if n == 0:
+            b[s] = 0.0
+            continue
+        inv = 1.0 / n
+        b[s] = rsum[sa] * inv
+        for j in range(nk[sa]):
+            s2 = succ[sa, j]
+            p = gamma * cnt[sa, j] * inv
+            if s2 == s:
+                data[diag] -= p
+            else:
+                indices[pos] = s2
+                data[pos] = -p
+                pos += 1
+    indptr[ns] = pos
+    return pos
+
+
+@njit
+def evaluate_iterative(succ, cnt, nk, nsa, rsum, policy, gamma, n_actions, v, tol, max_sweeps):
+    """Gauss-Seidel policy evaluation, warm-started from ``v``, until max |delta v| < tol."""
+    ns = v.shape[0]
+    sweeps = 0
+    for it in range(max_sweeps):
+        delta = 0.0
+        for s in range(ns):
+            sa = s * n_actions + policy[s]
+            n = nsa[sa]
+            if n == 0:
+                new = 0.0
+            else:
+                acc = 0.0
+                for j in range(nk[sa]):
+                    acc += cnt[sa, j] * v[succ[sa, j]]
+                new = (rsum[sa] + gamma * acc) / n
+            d = abs(new - v[s])
+            if d > delta:
+                delta = d
+            v[s] = new
+        sweeps = it + 1
+        if delta < tol:
+            break
+    return sweeps
+
+
+# ----------------------------------------------------------------------------- model
+class TabularModel:
+    """Counts, values and policy of the paper's learner for ``n_states`` x ``n_actions``."""
+
+    def __init__(self, n_states: int, n_actions: int, slots: int = 8):
+        self.n_states = int(n_states)
+        self.n_actions = int(n_actions)
+        nsa = self.n_states * self.n_actions
+        self.succ = np.full((nsa, slots), -1, dtype=np.int32)
+        self.cnt = np.zeros((nsa, slots), dtype=np.int32)
+        self.nk = np.zeros(nsa, dtype=np.int32)
+        self.nsa = np.zeros(nsa, dtype=np.int64)
+        self.rsum = np.zeros(nsa, dtype=np.float64)
+        self.v = np.zeros(self.n_states, dtype=np.float64)
+        self.policy = np.zeros(self.n_states, dtype=np.int64)
+        self._q = np.zeros((self.n_states, self.n_actions))
+
+    # -- learning ------------------------------------------------------------
+    def merge(self, log_s, log_a, log_s2, log_r, n: int, terminal: int, restart: bool):
+        """Fold an episode's transition log into the counts, widening rows as needed."""
+        i = 0
+        while True:
+            i = merge_log(self.succ, self.cnt, self.nk, self.nsa, self.rsum, log_s, log_a, log_s2, log_r,
+                          i, n, self.n_actions, terminal, restart)
+            if i < 0:
+                return
+            self.succ, self.cnt = _grow(self.succ, self.cnt, 2 * self.succ.shape[1])
+
+    def q(self, gamma: float) -> np.ndarray:
+        return q_values(self.succ, self.cnt, self.nk, self.nsa, self.rsum, self.v, gamma, self.n_actions, self._q)
+
+    def evaluate(self, gamma: float, method: str = "exact", tol: float = 1e-3, max_sweeps: int = 1_000_000) -> int:
+        """Evaluate the current policy into ``self.v``; returns sweeps (1 for exact)."""
+        if method == "iterative":
+            return evaluate_iterative(self.succ, self.cnt, self.nk, self.nsa, self.rsum, self.policy, gamma,
+                                      self.n_actions, self.v, tol, max_sweeps)
+        from scipy.sparse import csc_matrix
+        from scipy.sparse.linalg import splu
+
+        ns = self.n_states
+        cap = ns + int(self.nk.max(initial=0)) * ns
+        indptr = np.empty(ns + 1, dtype=np.int32)
+        indices = np.empty(cap, dtype=np.int32)
+        data = np.empty(cap, dtype=np.float64)
+        b = np.empty(ns, dtype=np.float64)
+        nnz = policy_matrix(self.succ, self.cnt, self.nk, self.nsa, self.rsum, self.policy, gamma,
+                            self.n_actions, indptr, indices, data, b)
+        # rows of A are the columns of A^T: solve A^T^T v = b with trans='T'
+        at = csc_matrix((data[:nnz], indices[:nnz], indptr), shape=(ns, ns))
+        lu = splu(at, permc_spec="COLAMD")
+        self.v[:] = lu.solve(b, trans="T")
+        return 1
+
+    def policy_iteration(self, gamma: float, method: str = "exact", tol: float = 1e-3, max_iter: int = 100) -> dict:
+        """Warm-started policy iteration; returns iterations, sweeps and seconds."""
+        t0 = time.perf_counter()
+        sweeps = 0
+        it = 0
+        for it in range(1, max_iter + 1):
+            sweeps += self.evaluate(gamma, method, tol)
+            q = self.q(gamma)
+            if improve_policy(q, self.policy) == 0:
+                break
+        return {"iterations": it, "sweeps": sweeps, "seconds": time.perf_counter() - t0}
+
+    def greedy_action(self, s: int) -> int:
+        return int(self.policy[s])
+
+    # -- persistence ---------------------------------------------------------
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {"succ": self.succ, "cnt": self.cnt, "nk": self.nk, "nsa": self.nsa, "rsum": self.rsum,
+                "v": self.v, "policy": self.policy}
+
+    @classmethod
+    def from_arrays(cls, n_states: int, n_actions: int, arrs: dict) -> "TabularModel":
+        m = cls(n_states, n_actions, slots=1)
+        m.succ = np.ascontiguousarray(arrs["succ"], dtype=np.int32)
+        m.cnt = np.ascontiguousarray(arrs["cnt"], dtype=np.int32)
+        m.nk = np.ascontiguousarray(arrs["nk"], dtype=np.int32)
+        m.nsa = np.ascontiguousarray(arrs["nsa"], dtype=np.int64)
+        m.rsum = np.ascontiguousarray(arrs["rsum"], dtype=np.float64)
+        m.v = np.ascontiguousarray(arrs["v"], dtype=np.float64)
+        m.policy = np.ascontiguousarray(arrs["policy"], dtype=np.int64)
+        return m

@@ -1,0 +1,180 @@
+"""The plant against independent computations (Drake-style): a symbolic Lagrangian,
+scipy's DOP853, fourth-order convergence, energy conservation, the momentum jump."""
+
+import math
+
+import numpy as np
+import pytest
+import sympy as sp
+from scipy.integrate import solve_ivp
+
+from acrolearn.actuators import actuator_array, actuator_step, apply_action
+from acrolearn.config import ActuatorParams, CustomPlant, RigPlant, SimPlant
+from acrolearn.plant import (elbow_torque, hamiltonian, integrate_schedule, mechanical_energy, momentum_jump,
+                             plant_array, rk4_segment, theta_dd)
+
+
+@pytest.fixture(scope="module")
+def lagrangian_eom():
+    """theta_dd and M_u from Lagrange's equations of the two-link model, derived by sympy."""
+    t = sp.symbols("t")
+    m1, lc1, J1, m2, l1, lc2, J2, d1, d2, g = sp.symbols("m1 lc1 J1 m2 l1 lc2 J2 d1 d2 g", positive=True)
+    th = sp.Function("th")(t)
+    u = sp.Function("u")(t)
+    # link 1: inertia J1 about the pivot; link 2: mass m2, inertia J2 about the elbow
+    xe, ye = l1 * sp.sin(th), -l1 * sp.cos(th)
+    x2 = xe + lc2 * sp.sin(th + u)
+    y2 = ye - lc2 * sp.cos(th + u)
+    y1 = -lc1 * sp.cos(th)
+    w2 = sp.diff(th, t) + sp.diff(u, t)
+    T = (sp.Rational(1, 2) * J1 * sp.diff(th, t) ** 2
+         + sp.Rational(1, 2) * m2 * (sp.diff(x2, t) ** 2 + sp.diff(y2, t) ** 2)
+         + sp.Rational(1, 2) * (J2 - m2 * lc2**2) * w2**2)
+    V = m1 * g * y1 + m2 * g * y2
+    L = T - V
+    thd, ud = sp.diff(th, t), sp.diff(u, t)
+    e_th = sp.diff(sp.diff(L, thd), t) - sp.diff(L, th) + d1 * thd
+    e_u = sp.diff(sp.diff(L, ud), t) - sp.diff(L, u) + d2 * ud  # = M_u
+    a, b, c, dd, e, f = sp.symbols("a b c dd e f")
+    subs = {sp.diff(th, t, 2): e, sp.diff(u, t, 2): f, thd: c, ud: dd}
+    e_th = e_th.subs(subs).subs({th: a, u: b})
+    e_u = e_u.subs(subs).subs({th: a, u: b})
+    thdd = sp.solve(sp.Eq(e_th, 0), e)[0]
+    Mu = e_u.subs(e, thdd)
+    args = (a, b, c, dd, f, m1, lc1, J1, m2, l1, lc2, J2, d1, d2, g)
+    return sp.lambdify(args, thdd, "math"), sp.lambdify(args, Mu, "math")
+
+
+@pytest.mark.parametrize("kind", ["sim", "rig", "custom"])
+def test_eom_matches_symbolic_lagrangian(lagrangian_eom, kind):
+    f_thdd, f_mu = lagrangian_eom
+    p = {"sim": SimPlant(d1=0.08), "rig": RigPlant(d1=0.002, d2=0.001),
+         "custom": CustomPlant(lc1=3.1, J1=27.0, lc2=0.9, J2=2.0, d2=0.03)}[kind].resolve()
+    P = plant_array(p)
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        th, u = rng.uniform(-4, 4), rng.uniform(0, 2 * math.pi)
+        om, w, acc = rng.uniform(-6, 6), rng.uniform(-5, 5), rng.uniform(-50, 50)
+        args = (th, u, om, w, acc, p.m1, p.lc1, p.J1, p.m2, p.l1, p.lc2, p.J2, p.d1, p.d2, p.g)
+        ref = f_thdd(*args)
+        assert theta_dd(th, om, u, w, acc, P) == pytest.approx(ref, rel=1e-11, abs=1e-11)
+        assert elbow_torque(th, om, u, w, acc, P) == pytest.approx(f_mu(*args), rel=1e-10, abs=1e-10)
+
+
+def _schedule(A, w, phi):
+    def u_of_t(t):
+        return (math.pi + A * math.sin(w * t + phi), A * w * math.cos(w * t + phi), -A * w * w * math.sin(w * t + phi))
+
+    return u_of_t
+
+
+def _reference(th0, om0, p, u_of_t, t_end, ts):
+    P = plant_array(p)
+
+    def rhs(t, y):
+        u, ud, udd = u_of_t(t)
+        return [y[1], theta_dd(y[0], y[1], u, ud, udd, P)]
+
+    sol = solve_ivp(rhs, (0, t_end), [th0, om0], method="DOP853", rtol=1e-11, atol=1e-12, t_eval=ts)
+    return sol.y[0], sol.y[1]
+
+
+def test_rk4_matches_dop853_and_is_fourth_order(sim_params):
+    """RK4 at 10 ms within 1e-6 rad of DOP853 over 20 s; error falls > 100x at dt/4."""
+    P = plant_array(sim_params)
+    rng = np.random.default_rng(7)
+    worst = 0.0
+    ratios = []
+    for case in range(20):
+        th0, om0 = rng.uniform(-1, 1), rng.uniform(-1, 1)
+        u_of_t = _schedule(rng.uniform(0, math.pi / 2), rng.uniform(0, 2 * math.pi), rng.uniform(0, 2 * math.pi))
+        ts, th, om = integrate_schedule(th0, om0, u_of_t, 20.0, 0.01, P)
+        ref_th, _ = _reference(th0, om0, sim_params, u_of_t, 20.0, ts)
+        err = np.abs(th - ref_th).max()
+        worst = max(worst, err)
+        if case < 5:
+            _, th4, _ = integrate_schedule(th0, om0, u_of_t, 20.0, 0.01, P, substeps=4)
+            ratios.append(err / max(np.abs(th4 - ref_th).max(), 1e-15))
+    assert worst < 1e-6, worst
+    assert min(ratios) > 100, ratios
+
+
+def test_energy_conserved_without_damping_and_elbow_still():
+    """d1 = 0, elbow held: mechanical energy drifts < 1e-7 of its value over 1000 s."""
+    p = SimPlant(d1=0.0).resolve()
+    P = plant_array(p)
+    for u in (math.pi, 2.2, 4.0):
+        th, om = 1.0, 0.3
+        e0 = mechanical_energy(th, om, u, 0.0, p)
+        for _ in range(100_000):
+            th, om, _, _ = rk4_segment(th, om, u, 0.0, 0.0, 0.01, 1, P)
+        e1 = mechanical_energy(th, om, u, 0.0, p)
+        assert abs(e1 - e0) / e0 < 1e-7
+
+
+def test_hamiltonian_units(sim_params):
+    p = sim_params
+    # H = J1 theta_d^2 / 2 at the bottom; 2 m1 lc1 g at the top at rest (the separatrix)
+    assert hamiltonian(0.0, 2.0, p) == pytest.approx(0.5 * p.J1 * 4.0)
+    assert hamiltonian(math.pi, 0.0, p) == pytest.approx(2 * p.m1 * p.lc1 * p.g)
+    assert p.alpha == pytest.approx(9.81 / 4.0)
+
+
+def test_rig_parameters_derived_from_table():
+    p = RigPlant().resolve()
+    assert p.m1 == pytest.approx(2 * 0.133 + 0.158 + 0.042)
+    assert p.lc1 == pytest.approx((0.26 * 0.158 + 0.07 * 0.042 - 2 * 0.15 * 0.133 * 0.5) / p.m1)
+    assert p.J1 == pytest.approx(0.036 + 0.158 * 0.26**2 + 0.042 * 0.07**2 + 2 * 0.133 * 0.15**2)
+    assert p.m2 == pytest.approx(0.08)
+    assert p.lc2 == pytest.approx((0.042 * 0.05 + 0.038 * 0.1) / 0.08)
+    assert p.J2 == pytest.approx(0.042 * 0.01 / 3 + 0.038 * 0.01)
+    # small-swing gravity coefficient with the elbow folded (u = pi): close to the paper's c_exp = 7.06
+    c = (p.m1 * p.lc1 + p.m2 * p.l1 - p.m2 * p.lc2) * p.g / (p.J1 + p.J2 + p.m2 * (p.l1**2 - 2 * p.l1 * p.lc2))
+    assert 6.5 < c < 7.5
+
+
+def _one_reversal(model, accel, p, steps=3):
+    """Elbow steps +, then - (a reversal), from rest at theta = 0.4."""
+    P = plant_array(p)
+    A = actuator_array(ActuatorParams(model=model, accel_limit=accel, angle_step_deg=4.0), 0.01, 1)
+    th, om, u, w, c = 0.4, 0.0, math.pi, 0.0, math.pi
+    for code in [2, 1, 1][:steps]:
+        c = apply_action(code, c, A)
+        th, om, u, w, _, _ = actuator_step(th, om, u, w, c, P, A)
+    return th, om, u, w
+
+
+def test_physical_actuator_converges_to_impulsive_limit(sim_params):
+    ref = np.array(_one_reversal("physical", math.inf, sim_params))
+    errs = [np.abs(np.array(_one_reversal("physical", a, sim_params)) - ref).max() for a in (1e3, 1e4, 1e5, 1e6)]
+    assert errs[-1] < 1e-4
+    assert all(e2 < e1 for e1, e2 in zip(errs, errs[1:])), errs
+
+
+def test_momentum_jump_conserves_generalized_momentum(sim_params):
+    P = plant_array(sim_params)
+    p = sim_params
+    for u in (1.7, math.pi, 4.2):
+        om, w, dw = 0.7, 1.0, -2.0
+        m11 = p.J1 + p.J2 + p.m2 * (p.l1**2 + 2 * p.l1 * p.lc2 * math.cos(u))
+        m12 = p.J2 + p.m2 * p.l1 * p.lc2 * math.cos(u)
+        om2 = om + momentum_jump(u, dw, P)
+        assert m11 * om2 + m12 * (w + dw) == pytest.approx(m11 * om + m12 * w, rel=1e-13)
+
+
+def test_paper_actuator_chatter_spins_link1_up(sim_params):
+    """The paper model is not momentum-consistent: +-4 deg chatter from rest reaches 5 rad/s
+    within a second; the physical model does not."""
+    P = plant_array(sim_params)
+    peak = {}
+    for model in ("paper", "physical"):
+        A = actuator_array(ActuatorParams(model=model, angle_step_deg=4.0), 0.01, 1)
+        th, om, u, w, c = 0.0, 0.0, math.pi / 2 + 0.2, 0.0, math.pi / 2 + 0.2
+        best = 0.0
+        for k in range(100):
+            c = apply_action(2 if k % 2 == 0 else 1, c, A)
+            th, om, u, w, _, _ = actuator_step(th, om, u, w, c, P, A)
+            best = max(best, abs(om))
+        peak[model] = best
+    assert peak["paper"] >= 5.0, peak
+    assert peak["physical"] < 1.0, peak

@@ -1,0 +1,84 @@
+import math
+
+import pytest
+
+from acrolearn.config import (Config, ConfigError, list_presets, load_preset, parse_override,
+                              preset_expected_states)
+
+PAPER_TABLE = ["ico"] + [f"case{i}" for i in range(1, 13)]
+
+
+@pytest.mark.parametrize("name", PAPER_TABLE)
+def test_state_counts_match_the_paper_table(name):
+    cfg = load_preset(name)
+    assert cfg.grid.n_states == preset_expected_states(name)
+
+
+def test_ico_matches_spec_notes():
+    cfg = load_preset("ico")
+    assert cfg.grid.n_theta == 36 and cfg.grid.n_thetad == 40 and cfg.grid.n_states == 1441
+    assert cfg.run.steps_per_episode == 100_000 and cfg.run.episodes == 300
+    assert cfg.actuator.actions == ("a1", "a2")
+    assert cfg.learner.epsilon == 0.1
+    assert cfg.target_value == pytest.approx(1.3 * 9.81 / 4)
+    assert cfg.plant_params.J2 == pytest.approx(2 * 1.3**2)
+
+
+def test_every_preset_loads_and_is_listed():
+    presets = list_presets()
+    assert "ico" in presets and "case6" in presets and "el1" in presets and "A3" in presets
+    for name in presets:
+        load_preset(name)
+
+
+def test_episode_length_presets_keep_total_time():
+    for name, eps in [("el1", 600), ("el2", 375), ("ico", 300), ("el3", 250), ("el4", 150)]:
+        cfg = load_preset(name)
+        assert cfg.run.episodes == eps
+        assert cfg.run.episodes * cfg.run.episode_seconds == pytest.approx(300_000)
+
+
+def test_mass_override_updates_inertia():
+    cfg = load_preset("m2-4.0")
+    assert cfg.plant_params.m2 == 4.0 and cfg.plant_params.J2 == pytest.approx(4 * 1.3**2)
+
+
+def test_roundtrip_toml():
+    cfg = load_preset("case7", {"actuator.model": "physical", "run.seed": 3})
+    again = Config.from_toml(cfg.to_toml())
+    assert again == cfg
+
+
+@pytest.mark.parametrize("key,value,field", [
+    ("plant.m2", -1.0, "plant.m2"),
+    ("grid.dtheta_deg", 7.0, "grid.dtheta_deg"),
+    ("learner.gamma", 1.0, "learner.gamma"),
+    ("learner.gamma", 1.5, "learner.gamma"),
+    ("learner.epsilon", 1.2, "learner.epsilon"),
+    ("learner.epsilon", -0.1, "learner.epsilon"),
+    ("actuator.model", "magic", "actuator.model"),
+    ("actuator.actions", ["a1", "a9"], "actuator.actions"),
+    ("grid.dthetad", 0.3, "grid.dthetad"),
+    ("plant.bogus", 1.0, "plant.bogus"),
+    ("nosuch.thing", 1.0, "nosuch.thing"),
+    ("run.episodes", 0, "run.episodes"),
+])
+def test_bad_values_name_the_field(key, value, field):
+    with pytest.raises(ConfigError) as e:
+        load_preset("ico", {key: value})
+    assert str(e.value).startswith(field)
+    assert "\n" not in str(e.value)
+
+
+def test_unknown_preset():
+    with pytest.raises(ConfigError, match="preset: unknown preset 'nope'; allowed: .*ico"):
+        load_preset("nope")
+
+
+def test_parse_override():
+    assert parse_override("plant.m2=4") == ("plant.m2", 4)
+    assert parse_override("actuator.model=physical") == ("actuator.model", "physical")
+    assert parse_override('actuator.actions=["a1","a3"]') == ("actuator.actions", ["a1", "a3"])
+    assert parse_override("actuator.accel_limit=inf")[1] == math.inf
+    with pytest.raises(ConfigError):
+        parse_override("novalue")

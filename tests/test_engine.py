@@ -1,0 +1,97 @@
+"""The engine: compiled vs plain-Python twins, determinism, batch and worker independence."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from acrolearn.engine import train, train_batch, train_run
+
+from conftest import small_cfg
+
+SCRIPT = textwrap.dedent("""
+    import sys, json, numpy as np
+    from acrolearn import _jit
+    from acrolearn.config import load_preset
+    from acrolearn.engine import train_batch
+    over = json.loads(sys.argv[1])
+    cfg = load_preset(over.pop("preset"), over)
+    res = train_batch(cfg, [0, 1])
+    out = {}
+    for r in res:
+        out[f"lc{r.run}"] = r.episodes["mean_reward"]
+        out[f"v{r.run}"] = r.model.v
+        out[f"pol{r.run}"] = r.model.policy
+        for ep, rec in r.recordings.items():
+            out[f"rec{r.run}_{ep}"] = rec
+    np.savez(sys.argv[2], jit=np.array(_jit.JIT_ENABLED), **out)
+""")
+
+
+@pytest.mark.parametrize("model", ["paper", "physical"])
+def test_compiled_and_plain_python_paths_agree(tmp_path, model):
+    over = {"preset": "ico", "run.episodes": 3, "run.episode_seconds": 4.0, "actuator.model": model,
+            "run.record_episodes": [1, 3], "run.record_every": 1}
+    if model == "physical":
+        over["actuator.accel_limit"] = 2000.0  # exercise the trapezoidal path too
+        over["actuator.actions"] = ["a1", "a2", "a4", "a5"]
+    outs = {}
+    for jit in ("0", "1"):
+        env = dict(os.environ, ACROLEARN_DISABLE_JIT="1" if jit == "0" else "0")
+        path = tmp_path / f"out{jit}.npz"
+        subprocess.run([sys.executable, "-c", SCRIPT, json.dumps(over), str(path)], check=True, env=env)
+        outs[jit] = dict(np.load(path))
+    assert not outs["0"]["jit"] and outs["1"]["jit"]
+    for k in outs["1"]:
+        if k == "jit":
+            continue
+        a, b = outs["0"][k], outs["1"][k]
+        if k.startswith("pol"):
+            np.testing.assert_array_equal(a, b)
+        else:
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9, err_msg=k)
+
+
+def test_same_seed_same_results():
+    cfg = small_cfg()
+    a = train_run(cfg, 0)
+    b = train_run(cfg, 0)
+    np.testing.assert_array_equal(a.episodes["mean_reward"], b.episodes["mean_reward"])
+    np.testing.assert_array_equal(a.model.v, b.model.v)
+    c = train_run(cfg, 1)
+    assert not np.array_equal(a.episodes["mean_reward"], c.episodes["mean_reward"])
+
+
+@pytest.mark.parametrize("model", ["paper", "physical"])
+def test_batch_does_not_change_a_run(model):
+    cfg = small_cfg(**{"actuator.model": model})
+    alone = train_batch(cfg, [1])[0]
+    together = {r.run: r for r in train_batch(cfg, [0, 1, 2])}[1]
+    np.testing.assert_array_equal(alone.episodes["mean_reward"], together.episodes["mean_reward"])
+    np.testing.assert_array_equal(alone.model.policy, together.model.policy)
+    np.testing.assert_array_equal(alone.recordings[1], together.recordings[1])
+
+
+def test_worker_count_does_not_change_results():
+    cfg = small_cfg(**{"run.runs": 3})
+    one = train(cfg, workers=1)
+    two = train(cfg, workers=2, max_batch=1)
+    for a, b in zip(one, two):
+        assert a.run == b.run
+        np.testing.assert_array_equal(a.episodes["mean_reward"], b.episodes["mean_reward"])
+
+
+def test_learning_curve_columns_are_consistent():
+    cfg = small_cfg(**{"task.metric_after_s": 10.0})
+    r = train_run(cfg, 0)
+    e = r.episodes
+    assert np.all(e["mean_reward"] <= 0)
+    n = cfg.run.steps_per_episode
+    half = n // 2
+    np.testing.assert_allclose(e["mean_reward"], (e["mean_reward_after"] * (n - half) + e["mean_reward_before"] * half) / n)
+    assert e["episode"].tolist() == [1, 2, 3, 4]
+    assert set(r.recordings) == {1, 4}

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 
@@ -48,7 +46,3 @@ def summarize(lcs: np.ndarray, window: int = 30) -> dict:
         "first_episode_lc_mean": float(lcs[:, 0].mean()),
         "first_episode_lc_std": float(lcs[:, 0].std()),
     }
-
-
-def nan_to_none(x):
-    return None if isinstance(x, float) and math.isnan(x) else x

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields
 from importlib import resources
 from typing import Any
 
@@ -614,9 +614,3 @@ def preset_expected_states(name: str) -> int | None:
     if name not in t:
         raise ConfigError(f"preset: unknown preset {name!r}; allowed: {', '.join(t)}")
     return t[name][1].get("states")
-
-
-def replace_section(cfg: Config, section: str, **kw) -> Config:
-    """``dataclasses.replace`` on one section, validated."""
-    return replace(cfg, **{section: replace(getattr(cfg, section), **kw)})
-

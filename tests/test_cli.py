@@ -1,7 +1,6 @@
 """The CLI end to end on short runs, and its bad-input contract (one line, exit 2, nothing written)."""
 
 import json
-import os
 import subprocess
 import sys
 

@@ -194,13 +194,6 @@ PLANT_KINDS = {"sim": SimPlant, "rig": RigPlant, "custom": CustomPlant}
 
 # --------------------------------------------------------------------------- actuator
 ACTION_NAMES = ("a1", "a2", "a3", "a4", "a5")
-ACTION_DOC = {
-    "a1": "negative angle step (setpoint - step)",
-    "a2": "positive angle step (setpoint + step)",
-    "a3": "do nothing (keep the setpoint)",
-    "a4": "go to the minimum angle",
-    "a5": "go to the maximum angle",
-}
 
 
 @dataclass(frozen=True)

@@ -54,13 +54,6 @@ def plant_array(p: PlantParams) -> np.ndarray:
 
 
 @njit
-def inertia_terms(u, P):
-    """``(M11(u), M12(u))`` of Eq. (AcrobotEoM)."""
-    cu = math.cos(u)
-    return P[M0] + 2.0 * P[KC] * cu, P[J2] + P[KC] * cu
-
-
-@njit
 def theta_dd_trig(st, ct, su, cu, inv_m11, om, w, acc, P):
     """theta_dd from precomputed sin/cos of theta and u (first line of Eq. AcrobotEoM)."""
     s_tu = st * cu + ct * su  # sin(theta + u)
@@ -85,9 +78,9 @@ def theta_dd(th, om, u, w, acc, P):
 @njit
 def elbow_torque(th, om, u, w, acc, P):
     """Elbow torque M_u [N m] the servo supplies (second line of Eq. AcrobotEoM)."""
-    tdd = theta_dd(th, om, u, w, acc, P)
-    su, cu = sincos(u)
     st, ct = sincos(th)
+    su, cu = sincos(u)
+    tdd = theta_dd_trig(st, ct, su, cu, 1.0 / (P[M0] + 2.0 * P[KC] * cu), om, w, acc, P)
     return (
         (P[J2] + P[KC] * cu) * tdd
         + P[J2] * acc
@@ -179,23 +172,6 @@ def momentum_jump(u, dw, P):
     """
     su, cu = sincos(u)
     return -(P[J2] + P[KC] * cu) / (P[M0] + 2.0 * P[KC] * cu) * dw
-
-
-@njit
-def energy_coefficient_h(P):
-    """alpha = m1 lc1 g / J1 [1/s^2]: the gravity coefficient of h = H / J1."""
-    return P[MGL1] / P[J1]
-
-
-@njit
-def energy_per_inertia(th, om, coeff):
-    """h (or the scaled energy H~) = theta_d^2/2 + coeff * 2 sin^2(theta/2)  [rad^2/s^2].
-
-    With ``coeff = alpha = m1 lc1 g / J1`` this is h = H / J1 (SPEC-NOTES); with
-    ``coeff = c_exp`` it is Eq. (scaledhamiltonian).
-    """
-    st, ct = sincos(th)
-    return 0.5 * om * om + coeff * (1.0 - ct)
 
 
 def hamiltonian(th, om, p: PlantParams):

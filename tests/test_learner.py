@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from acrolearn._jit import py_func
 from acrolearn.learner import TabularModel
 
 
@@ -81,3 +82,88 @@ def test_restart_model_links_terminal_to_restart_state():
     for a in range(2):
         sa = 3 * 2 + a
         assert m.nsa[sa] == 1 and m.succ[sa, 0] == 1 and m.rsum[sa] == 0.0
+
+
+def grid_model(rng, n_theta, n_thetad, n_actions=2, n=6000):
+    """A random model on a theta x theta_d grid: moves to neighbouring cells, theta wraps,
+    leaving theta_d's range goes to the terminal state, which restarts."""
+    from acrolearn.grid import solver_order
+
+    ns = n_theta * n_thetad + 1
+    term = ns - 1
+    m = TabularModel(ns, n_actions, slots=2, order=solver_order(n_theta, n_thetad))
+    it = rng.integers(0, n_theta, n)
+    iv = rng.integers(0, n_thetad, n)
+    it2 = (it + rng.integers(-1, 2, n)) % n_theta
+    iv2 = iv + rng.integers(-1, 2, n)
+    s = it * n_thetad + iv
+    s2 = np.where((iv2 < 0) | (iv2 >= n_thetad), term, it2 * n_thetad + iv2)
+    r = -rng.uniform(0, 5, n) - np.where(s2 == term, 100.0, 0.0)
+    a = rng.integers(0, n_actions, n)
+    m.merge(s, a, s2, r, n, terminal=term, restart=True)
+    return m
+
+
+def dense_evaluation(m, gamma):
+    A = np.eye(m.n_states)
+    b = np.zeros(m.n_states)
+    for s in range(m.n_states):
+        sa = s * m.n_actions + m.policy[s]
+        if m.nsa[sa]:
+            b[s] = m.rsum[sa] / m.nsa[sa]
+            for j in range(m.nk[sa]):
+                A[s, m.succ[sa, j]] -= gamma * m.cnt[sa, j] / m.nsa[sa]
+    return np.linalg.solve(A, b)
+
+
+@pytest.mark.parametrize("shape", [(6, 5), (9, 3), (1, 4), (2, 2)])
+def test_solver_order_makes_a_narrow_band(shape):
+    from acrolearn.grid import solver_order
+
+    nth, nv = shape
+    pos = solver_order(nth, nv)
+    assert np.array_equal(np.sort(pos), np.arange(nth * nv + 1)) and pos[-1] == nth * nv
+    width = 0
+    for it in range(nth):
+        for iv in range(nv):
+            for dt in (-1, 0, 1):
+                for dv in (-1, 0, 1):
+                    if 0 <= iv + dv < nv:
+                        width = max(width, abs(pos[it * nv + iv] - pos[((it + dt) % nth) * nv + iv + dv]))
+    assert width <= min(nth + 2, 2 * nv + 1)
+
+
+@pytest.mark.parametrize("shape", [(6, 5), (4, 9)])
+def test_band_evaluation_matches_a_dense_solve(shape):
+    rng = np.random.default_rng(3)
+    m = grid_model(rng, *shape)
+    m.policy[:] = rng.integers(0, 2, m.n_states)
+    gamma = 0.999
+    ref = dense_evaluation(m, gamma)
+    m.evaluate(gamma, "exact")
+    np.testing.assert_allclose(m.v, ref, rtol=1e-10, atol=1e-8)
+    # the band kernels themselves, compiled and as plain Python
+    from acrolearn import learner as L
+
+    outs = []
+    for f in (lambda fn: fn, py_func):
+        kl, ku = f(L.band_extent)(m.succ, m.nk, m.nsa, m.policy, m.n_actions, m.order, m.border)
+        ku = -(-max(ku, 1) // L.BAND_PAD) * L.BAND_PAD
+        n = m.n_states - 1
+        w = kl + ku + 1
+        ab, prow, rhs, col, row = np.empty(n * w), np.empty(ku), np.empty(n + 1), np.empty(n), np.empty(n)
+        e = f(L.band_fill)(m.succ, m.cnt, m.nk, m.nsa, m.rsum, m.policy, gamma, m.n_actions, m.order, m.border,
+                           kl, w, ab, rhs, col, row)
+        f(L.band_solve)(ab, n, kl, ku, w, prow, rhs, col, row, e)
+        outs.append(rhs[m.order])
+    np.testing.assert_allclose(outs[0], ref, rtol=1e-10, atol=1e-8)
+    np.testing.assert_allclose(outs[1], ref, rtol=1e-10, atol=1e-8)
+
+
+def test_policy_iteration_on_a_grid_matches_value_iteration():
+    rng = np.random.default_rng(5)
+    m = grid_model(rng, 5, 4, n_actions=3, n=3000)
+    gamma = 0.95
+    v_ref, q_ref = brute_force(m, gamma)
+    m.policy_iteration(gamma, "exact")
+    np.testing.assert_allclose(m.v, v_ref, atol=1e-7)

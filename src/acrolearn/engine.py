@@ -22,7 +22,7 @@ from ._numerics import sincos
 from .actuators import (AMAX, DT, MODEL, NSUB, PAPER, USTART, VMAX, action_codes, actuator_array,
                         actuator_step, apply_action)
 from .config import Config
-from .grid import TERMINAL, grid_array, state_index, wrap_angle
+from .grid import TERMINAL, grid_array, solver_order, state_index, wrap_angle
 from .learner import TabularModel
 from .plant import momentum_jump, plant_array, rk4_step
 from .tasks import AFTER_STEP, ABSORBING, PENALTY, START_TH, TERM_MODEL, energy_and_reward, task_array
@@ -301,7 +301,8 @@ def train_batch(cfg: Config, runs: list[int], progress=None) -> list[RunResult]:
     n_actions = len(c.actions)
     n_steps = c.n_steps
     rngs = [np.random.default_rng(cfg.run.seed + r) for r in runs]
-    models = [TabularModel(c.n_states, n_actions, cfg.learner.successor_slots) for _ in runs]
+    order = solver_order(cfg.grid.n_theta, cfg.grid.n_thetad)
+    models = [TabularModel(c.n_states, n_actions, cfg.learner.successor_slots, order) for _ in runs]
     policies = np.zeros((B, c.n_states), dtype=np.int64)
     log_s = np.empty((B, n_steps), dtype=np.int64)
     log_a = np.empty((B, n_steps), dtype=np.int64)

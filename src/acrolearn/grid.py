@@ -65,3 +65,28 @@ def cell_centers(g: GridParams) -> tuple[np.ndarray, np.ndarray]:
     th = (np.arange(g.n_theta) + 0.5) * (TWO_PI / g.n_theta)
     v = -g.thetad_max + (np.arange(g.n_thetad) + 0.5) * g.dthetad
     return th, v
+
+
+def solver_order(n_theta: int, n_thetad: int) -> np.ndarray:
+    """Position of every state in the exact policy evaluation's band ordering.
+
+    A control step moves the state at most to a neighbouring cell (theta by one cell,
+    theta_d by one cell), so ordering cells by one coordinate with the other as the
+    minor index makes I - gamma P_pi a band matrix.  theta wraps around, so its cells
+    are interleaved, 0, n-1, 1, n-2, ..., which puts ring neighbours at most two apart.
+    The minor index is theta (bandwidth about n_theta + 2) or theta_d (about
+    2 n_thetad + 1), whichever gives the narrower band.  The terminal state goes last;
+    the solver treats it as a border (it is linked to every edge cell).
+    """
+    half = (n_theta + 1) // 2
+    it = np.arange(n_theta)
+    tpos = np.where(it < half, 2 * it, 2 * (n_theta - 1 - it) + 1)
+    s = np.arange(n_theta * n_thetad)
+    ith, iv = s // n_thetad, s % n_thetad
+    pos = np.empty(n_theta * n_thetad + 1, dtype=np.int64)
+    if n_theta + 2 <= 2 * n_thetad + 1:
+        pos[:-1] = iv * n_theta + tpos[ith]
+    else:
+        pos[:-1] = tpos[ith] * n_thetad + iv
+    pos[-1] = n_theta * n_thetad
+    return pos

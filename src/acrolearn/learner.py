@@ -11,6 +11,13 @@ untried actions optimistic.
 The model is stored sparsely as a fixed-width successor list per (s, a) row (``succ``,
 ``cnt``, ``nk`` slots used), grown when a row fills up; rows are laid out s-major
 (row = s * n_actions + a) so the policy-iteration sweeps read memory in order.
+
+Exact policy evaluation solves (I - gamma P_pi) v = R_pi.  A step only moves between
+neighbouring cells, so in the grid's band ordering (:func:`acrolearn.grid.solver_order`)
+the matrix is a narrow band plus one border state (the terminal state); the compiled path
+factorises it by a band LU without pivoting (the matrix is strictly row diagonally
+dominant) and eliminates the border by its Schur complement.  The plain-Python path (and
+a band too wide to pay off) uses SuperLU.
 """
 
 from __future__ import annotations
@@ -19,7 +26,7 @@ import time
 
 import numpy as np
 
-from ._jit import njit
+from ._jit import JIT_ENABLED, njit
 
 
 # ----------------------------------------------------------------------------- kernels
@@ -188,13 +195,176 @@ def evaluate_iterative(succ, cnt, nk, nsa, rsum, policy, gamma, n_actions, v, to
     return sweeps
 
 
+@njit
+def band_extent(succ, nk, nsa, policy, n_actions, pos, border):
+    """Lower and upper bandwidth of I - gamma P_pi in the order ``pos``, the border state left out."""
+    kl = 0
+    ku = 0
+    for s in range(policy.shape[0]):
+        if s == border:
+            continue
+        sa = s * n_actions + policy[s]
+        if nsa[sa] == 0:
+            continue
+        i = pos[s]
+        for j in range(nk[sa]):
+            s2 = succ[sa, j]
+            if s2 == border or s2 == s:
+                continue
+            off = pos[s2] - i
+            if off > ku:
+                ku = off
+            elif -off > kl:
+                kl = -off
+    return kl, ku
+
+
+@njit
+def band_fill(succ, cnt, nk, nsa, rsum, policy, gamma, n_actions, pos, border, kl, w, ab, rhs, col, row):
+    """Write I - gamma P_pi as a band block bordered by one state (see :func:`band_solve`).
+
+    State s != border is row ``i = pos[s]`` of the band block, stored in the flat ``ab``
+    with row stride ``w``: entry (i, j) at ``ab[i * w + kl + j - i]``.  ``col`` and ``row``
+    get the border state's column and row, ``rhs`` R_pi (the border's entry last).
+    Returns the border's diagonal entry.
+    """
+    m = col.shape[0]
+    ab[: m * w] = 0.0
+    col[:] = 0.0
+    row[:] = 0.0
+    e = 1.0
+    rhs[m] = 0.0
+    for s in range(policy.shape[0]):
+        sa = s * n_actions + policy[s]
+        n = nsa[sa]
+        if s == border:
+            if n == 0:
+                continue
+            inv = 1.0 / n
+            rhs[m] = rsum[sa] * inv
+            for j in range(nk[sa]):
+                s2 = succ[sa, j]
+                p = gamma * cnt[sa, j] * inv
+                if s2 == border:
+                    e -= p
+                else:
+                    row[pos[s2]] -= p
+            continue
+        i = pos[s]
+        d = i * w + kl - i
+        ab[d + i] = 1.0
+        if n == 0:
+            rhs[i] = 0.0
+            continue
+        inv = 1.0 / n
+        rhs[i] = rsum[sa] * inv
+        for j in range(nk[sa]):
+            s2 = succ[sa, j]
+            p = gamma * cnt[sa, j] * inv
+            if s2 == border:
+                col[i] -= p
+            else:
+                ab[d + pos[s2]] -= p
+    return e
+
+
+@njit
+def band_lu(ab, m, kl, ku, w, prow):
+    """In-place LU without pivoting of the flat band block of :func:`band_fill`.
+
+    No pivoting is needed: I - gamma P_pi is strictly row diagonally dominant for
+    gamma < 1, and so are its principal blocks and their Schur complements.  Every
+    update spans the full stored upper width ``ku`` (entries past the matrix's last
+    column stay zero), so the inner loops have a fixed length and vectorise; unsigned
+    indices spare them numba's negative-index checks.
+    """
+    one = np.uint64(1)
+    uku = np.uint64(ku)
+    for k in range(m):
+        pk = np.uint64(k * w + kl)
+        inv = 1.0 / ab[pk]
+        for t in range(uku):
+            prow[t] = ab[pk + one + t]
+        for i in range(k + 1, min(k + kl, m - 1) + 1):
+            base = np.uint64(i * w + kl + k - i)
+            lik = ab[base]
+            if lik != 0.0:
+                lik *= inv
+                ab[base] = lik
+                b1 = base + one
+                for t in range(uku):
+                    ab[b1 + t] -= lik * prow[t]
+
+
+@njit(fastmath=True)
+def band_subst(ab, m, kl, ku, w, x, y):
+    """Solve L U x = b and L U y = c in place for the factors of :func:`band_lu`.
+
+    The dot products may be reassociated (fastmath) so that they vectorise.
+    """
+    for i in range(m):
+        ax = x[i]
+        ay = y[i]
+        d = np.uint64(i * w + kl - i)
+        for j in range(np.uint64(max(0, i - kl)), np.uint64(i)):
+            a = ab[d + j]
+            ax -= a * x[j]
+            ay -= a * y[j]
+        x[i] = ax
+        y[i] = ay
+    for i in range(m - 1, -1, -1):
+        ax = x[i]
+        ay = y[i]
+        d = np.uint64(i * w + kl - i)
+        for j in range(np.uint64(i + 1), np.uint64(min(m - 1, i + ku) + 1)):
+            a = ab[d + j]
+            ax -= a * x[j]
+            ay -= a * y[j]
+        dg = ab[d + np.uint64(i)]
+        x[i] = ax / dg
+        y[i] = ay / dg
+
+
+@njit
+def band_solve(ab, m, kl, ku, w, prow, rhs, col, row, e):
+    """Solve the bordered system [[B, col], [row^T, e]] x = rhs (B the band block) into ``rhs``.
+
+    B is factorised in place; the border state (the grid's terminal state, which every
+    edge cell can reach) is eliminated through its Schur complement.
+    """
+    band_lu(ab, m, kl, ku, w, prow)
+    x = rhs[:m]
+    band_subst(ab, m, kl, ku, w, x, col)
+    num = rhs[m]
+    den = e
+    for i in range(m):
+        num -= row[i] * x[i]
+        den -= row[i] * col[i]
+    xb = num / den
+    for i in range(m):
+        x[i] -= col[i] * xb
+    rhs[m] = xb
+
+
+BAND_PAD = 8  # the stored upper bandwidth is a multiple of this (fixed-length, vectorised updates)
+BAND_MAX = 16384  # largest kl * ku for the band solver; wider bands go to SuperLU
+
+
 # ----------------------------------------------------------------------------- model
 class TabularModel:
     """Counts, values and policy of the paper's learner for ``n_states`` x ``n_actions``."""
 
-    def __init__(self, n_states: int, n_actions: int, slots: int = 8):
+    def __init__(self, n_states: int, n_actions: int, slots: int = 8, order=None):
         self.n_states = int(n_states)
         self.n_actions = int(n_actions)
+        # position of each state in the exact solver's band ordering; the state placed
+        # last is the border (the grid's terminal state), see grid.solver_order
+        self.order = (np.arange(self.n_states, dtype=np.int64) if order is None
+                      else np.ascontiguousarray(order, dtype=np.int64))
+        if self.order.shape != (self.n_states,) or not np.array_equal(np.sort(self.order), np.arange(self.n_states)):
+            raise ValueError("order must be a permutation of the states")
+        self.border = int(np.argmax(self.order))
+        self._band = None
         nsa = self.n_states * self.n_actions
         self.succ = np.full((nsa, slots), -1, dtype=np.int32)
         self.cnt = np.zeros((nsa, slots), dtype=np.int32)
@@ -220,10 +390,16 @@ class TabularModel:
         return q_values(self.succ, self.cnt, self.nk, self.nsa, self.rsum, self.v, gamma, self.n_actions, self._q)
 
     def evaluate(self, gamma: float, method: str = "exact", tol: float = 1e-3, max_sweeps: int = 1_000_000) -> int:
-        """Evaluate the current policy into ``self.v``; returns sweeps (1 for exact)."""
+        """Evaluate the current policy into ``self.v``; returns sweeps (1 for exact).
+
+        ``exact``: a direct solve, by the band LU when compiled, else SuperLU (both to
+        rounding).  ``iterative``: Gauss-Seidel sweeps until max |delta v| < ``tol``.
+        """
         if method == "iterative":
             return evaluate_iterative(self.succ, self.cnt, self.nk, self.nsa, self.rsum, self.policy, gamma,
                                       self.n_actions, self.v, tol, max_sweeps)
+        if JIT_ENABLED and self._evaluate_band(gamma):
+            return 1
         from scipy.sparse import csc_matrix
         from scipy.sparse.linalg import splu
 
@@ -240,6 +416,23 @@ class TabularModel:
         lu = splu(at, permc_spec="COLAMD")
         self.v[:] = lu.solve(b, trans="T")
         return 1
+
+    def _evaluate_band(self, gamma: float) -> bool:
+        """Exact evaluation by the bordered band LU (compiled path); False if the band is too wide."""
+        kl, ku = band_extent(self.succ, self.nk, self.nsa, self.policy, self.n_actions, self.order, self.border)
+        ku = max(BAND_PAD, -(-ku // BAND_PAD) * BAND_PAD)
+        if kl * ku > BAND_MAX:
+            return False
+        m = self.n_states - 1
+        w = kl + ku + 1
+        if self._band is None or self._band[0].shape[0] < m * w or self._band[1].shape[0] < ku:
+            self._band = (np.empty(m * w), np.empty(ku), np.empty(m + 1), np.empty(m), np.empty(m))
+        ab, prow, rhs, col, row = self._band
+        e = band_fill(self.succ, self.cnt, self.nk, self.nsa, self.rsum, self.policy, gamma, self.n_actions,
+                      self.order, self.border, kl, w, ab, rhs, col, row)
+        band_solve(ab, m, kl, ku, w, prow, rhs, col, row, e)
+        self.v[:] = rhs[self.order]
+        return True
 
     def policy_iteration(self, gamma: float, method: str = "exact", tol: float = 1e-3, max_iter: int = 100) -> dict:
         """Warm-started policy iteration; returns iterations, sweeps and seconds."""
@@ -262,8 +455,8 @@ class TabularModel:
                 "v": self.v, "policy": self.policy}
 
     @classmethod
-    def from_arrays(cls, n_states: int, n_actions: int, arrs: dict) -> "TabularModel":
-        m = cls(n_states, n_actions, slots=1)
+    def from_arrays(cls, n_states: int, n_actions: int, arrs: dict, order=None) -> "TabularModel":
+        m = cls(n_states, n_actions, slots=1, order=order)
         m.succ = np.ascontiguousarray(arrs["succ"], dtype=np.int32)
         m.cnt = np.ascontiguousarray(arrs["cnt"], dtype=np.int32)
         m.nk = np.ascontiguousarray(arrs["nk"], dtype=np.int32)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -86,6 +87,18 @@ def cmd_train(args) -> int:
             stage = prepare_out(Path(args.out), overwrite=args.overwrite)
         except OutputError as e:
             return _err(str(e), 2)
+    store = None
+    if args.db is not None:
+        from .store import Store, StoreInputError, StoreRuntimeError
+
+        try:
+            store = Store(args.db)
+        except StoreInputError as e:
+            _cleanup(stage)
+            return _err(str(e), 2)
+        except StoreRuntimeError as e:
+            _cleanup(stage)
+            return _err(str(e), 1)
     workers = args.workers or default_workers()
     total = cfg.run.runs * cfg.run.episodes
     t0 = time.perf_counter()
@@ -93,9 +106,13 @@ def cmd_train(args) -> int:
         results = _train_with_progress(cfg, workers, total, quiet=args.quiet)
     except KeyboardInterrupt:
         _cleanup(stage)
+        if store is not None:
+            store.close()
         return _err("interrupted; nothing written", 1)
     except Exception as e:  # pragma: no cover - run-time failure
         _cleanup(stage)
+        if store is not None:
+            store.close()
         return _err(f"training failed: {e}", 1)
     wall = time.perf_counter() - t0
     import numpy as np
@@ -123,7 +140,21 @@ def cmd_train(args) -> int:
         "share_model_update": merge / busy if busy else float("nan"),
         "share_policy_iteration": pi / busy if busy else float("nan"),
         "out": str(args.out) if args.out else None,
+        "db": str(args.db) if args.db else None,
     }
+    if store is not None:
+        from .store import StoreRuntimeError
+
+        try:
+            with store:
+                members = [(cfg.name, cfg)]
+                store.register_study("train", cfg.actuator.model, "Single trainings (acrolearn train --db)",
+                                     cfg.run.runs, members + _train_members(store, cfg))
+                for r in results:
+                    summary["config_id"] = store.write_run(cfg, r, backend="local", replace=True)
+        except StoreRuntimeError as e:
+            _cleanup(stage)
+            return _err(str(e), 1)
     if stage is not None:
         try:
             write_run_dir(stage, cfg, results, summary)
@@ -136,6 +167,15 @@ def cmd_train(args) -> int:
     else:
         _print_summary(summary)
     return 0
+
+
+def _train_members(store, cfg):
+    """Earlier trainings recorded under the study 'train' stay listed beside this one."""
+    out = []
+    for label, cid in store.study_members("train", cfg.actuator.model):
+        if label != cfg.name:
+            out.append((label, store.config(cid)))
+    return out
 
 
 def _cleanup(stage):
@@ -155,7 +195,7 @@ def _train_with_progress(cfg, workers, total, quiet=False):
     done = {}
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TextColumn("episodes"), TimeElapsedColumn(), TimeRemainingColumn(),
-                  transient=False, console=_stderr_console()) as prog:
+                  transient=False, console=_stderr_console(), disable=not _stderr_console().is_terminal) as prog:
         task = prog.add_task(f"{cfg.name} ({cfg.actuator.model}, {cfg.run.runs} runs)", total=total)
 
         def cb(run, ep):
@@ -189,6 +229,243 @@ def _print_summary(s):
     Console().print(t)
 
 
+# ----------------------------------------------------------------------------- study
+def _study_run_args(sp):
+    sp.add_argument("--runs", type=int, default=10, help="runs per configuration (default 10, as the paper)")
+    sp.add_argument("--actuator", choices=["paper", "physical"], default="paper")
+    sp.add_argument("--db", default="results.duckdb", help="results database (created if missing)")
+    sp.add_argument("--backend", choices=["local", "ray"], default="local")
+    sp.add_argument("--address", help="Ray cluster address (with --backend ray; default: a local Ray instance)")
+    sp.add_argument("--workers", type=int, help="processes (default: all cores)")
+    sp.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE",
+                    help="override a parameter in every configuration (a new configuration)")
+    sp.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    sp.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _overrides(items):
+    out = {}
+    for item in items or []:
+        k, v = parse_override(item)
+        out[k] = v
+    return out
+
+
+def cmd_study_list(args) -> int:
+    from .studies import list_studies
+
+    studies = list_studies()
+    if args.json:
+        print(json.dumps({k: {"title": v.title, "configs": list(v.configs)} for k, v in studies.items()}, indent=2))
+        return 0
+    for k, v in studies.items():
+        print(f"{k}: {v.title}\n    {', '.join(v.configs)}")
+    return 0
+
+
+def _study_names(name):
+    from .studies import get_study, list_studies
+
+    if name == "all":
+        return list(list_studies())
+    get_study(name)
+    return [name]
+
+
+def run_studies_cli(names, args, title=None) -> tuple[int, dict | None]:
+    """Shared by `study run` and `reproduce simulation`: (exit code, summary)."""
+    from .store import Store, StoreInputError, StoreRuntimeError
+    from .studies import BackendError, execute, plan
+
+    if args.workers is not None and args.workers < 1:
+        return _err(f"--workers: must be >= 1, got {args.workers}", 2), None
+    if args.address and args.backend != "ray":
+        return _err("--address: only with --backend ray", 2), None
+    try:
+        overrides = _overrides(args.set)
+        # validate every configuration before touching the database
+        from .studies import get_study, study_members
+
+        for n in names:
+            study_members(get_study(n), args.actuator, args.runs or 1, overrides)
+    except ConfigError as e:
+        return _err(str(e), 2), None
+    from .engine import default_workers
+
+    workers = args.workers or default_workers()
+    try:
+        store = Store(args.db)
+    except StoreInputError as e:
+        return _err(str(e), 2), None
+    except StoreRuntimeError as e:
+        return _err(str(e), 1), None
+    t0 = time.perf_counter()
+    try:
+        with store:
+            try:
+                pl = plan(store, names, args.actuator, args.runs, overrides, workers=workers)
+            except ConfigError as e:
+                return _err(str(e), 2), None
+            missing = pl.runs_total - pl.runs_done
+            if args.quiet or not missing:
+                stats = execute(store, pl, backend=args.backend, workers=workers, address=args.address)
+            else:
+                stats = _execute_with_progress(store, pl, args, workers, title or ", ".join(names))
+            summary = _study_summary(store, names, args.actuator, pl, stats, time.perf_counter() - t0, workers)
+    except KeyboardInterrupt:
+        return _err(f"interrupted; every finished run is saved in {args.db}; run the same command to finish", 130), None
+    except StoreRuntimeError as e:
+        return _err(f"{e}; every run finished before is saved; run the same command to finish", 1), None
+    except BackendError as e:
+        return _err(str(e), 1), None
+    return 0, summary
+
+
+def _execute_with_progress(store, pl, args, workers, title):
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    from .studies import execute
+
+    ep_total = sum(t.cfg.run.episodes * len(t.runs) for t in pl.tasks)
+    eps = {}
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("{task.fields[unit]}"), TimeElapsedColumn(), TimeRemainingColumn(),
+                  console=_stderr_console(), disable=not _stderr_console().is_terminal) as prog:
+        runs_bar = prog.add_task(f"{title} ({args.actuator})", total=pl.runs_total, completed=pl.runs_done,
+                                 unit="runs")
+        ep_bar = prog.add_task("episodes", total=ep_total, unit="episodes")
+
+        def cb(kind, config_id, run, episode=None):
+            if kind == "episode":
+                eps[(config_id, run)] = episode
+                prog.update(ep_bar, completed=sum(eps.values()))
+            else:
+                prog.advance(runs_bar)
+
+        return execute(store, pl, backend=args.backend, workers=workers, address=args.address, progress=cb)
+
+
+def _study_summary(store, names, actuator, pl, stats, wall, workers):
+    from .provenance import provenance
+
+    out = {"studies": names, "actuator": actuator, "db": str(store.path), **provenance(),
+           "runs_total": pl.runs_total, "runs_done_before": pl.runs_done, "runs_written": stats["runs_written"],
+           "wall_seconds": wall, "workers": workers, "steps": stats["steps"],
+           "steps_per_second": stats["steps"] / wall if wall and stats["steps"] else None}
+    busy = stats["kernel_seconds"] + stats["merge_seconds"] + stats["pi_seconds"]
+    if busy:
+        out.update(share_episodes=stats["kernel_seconds"] / busy, share_model_update=stats["merge_seconds"] / busy,
+                   share_policy_iteration=stats["pi_seconds"] / busy,
+                   database_write_seconds=stats["write_seconds"])
+    out["configurations"] = {n: store.study_status(n, actuator) for n in names}
+    return out
+
+
+def cmd_study_run(args) -> int:
+    try:
+        names = _study_names(args.name)
+    except ConfigError as e:
+        return _err(str(e), 2)
+    if args.runs is not None and args.runs < 1:
+        return _err(f"--runs: must be >= 1, got {args.runs}", 2)
+    code, summary = run_studies_cli(names, args)
+    if code:
+        return code
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        for n in names:
+            _print_status(n, args.actuator, summary["configurations"][n])
+        print(f"{summary['runs_written']} runs written in {summary['wall_seconds']:.1f} s to {args.db}")
+    return 0
+
+
+def _open_read(db):
+    from .store import Store
+
+    return Store(db, read_only=True)
+
+
+def cmd_study_status(args) -> int:
+    from .store import StoreInputError, StoreRuntimeError
+
+    try:
+        names = _study_names(args.name)
+        store = _open_read(args.db)
+    except (ConfigError, StoreInputError) as e:
+        return _err(str(e), 2)
+    except StoreRuntimeError as e:
+        return _err(str(e), 1)
+    with store:
+        status = {n: store.study_status(n, args.actuator) for n in names}
+    if args.json:
+        obj = {n: {"actuator": args.actuator,
+                   "configurations": {c["label"]: {k: c[k] for k in ("config_id", "runs_done", "runs_planned",
+                                                                      "final_lc30_mean", "final_lc30_std")}
+                                      for c in st}} for n, st in status.items()}
+        print(json.dumps(obj if len(names) > 1 else obj[names[0]]))
+        return 0
+    for n in names:
+        _print_status(n, args.actuator, status[n])
+    return 0
+
+
+def _print_status(name, actuator, rows):
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title=f"study {name} ({actuator} actuator)")
+    for c in ("configuration", "runs done", "final LC30 (mean ± σ)"):
+        t.add_column(c, justify="right" if c != "configuration" else "left")
+    if not rows:
+        Console().print(f"study {name} ({actuator}): nothing recorded yet")
+        return
+    for r in rows:
+        lc = "—" if r["final_lc30_mean"] is None else f"{r['final_lc30_mean']:.3f} ± {r['final_lc30_std']:.3f}"
+        t.add_row(r["label"], f"{r['runs_done']}/{r['runs_planned']}", lc)
+    Console().print(t)
+
+
+def cmd_study_export(args) -> int:
+    import shutil
+
+    from .store import StoreInputError, StoreRuntimeError
+
+    try:
+        names = _study_names(args.name)
+        out = Path(args.parquet)
+        if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not args.overwrite)):
+            return _err(f"--parquet: {out} exists and is not an empty folder (pass --overwrite)", 2)
+        store = _open_read(args.db)
+    except (ConfigError, StoreInputError) as e:
+        return _err(str(e), 2)
+    except StoreRuntimeError as e:
+        return _err(str(e), 1)
+    import tempfile
+
+    try:
+        out.resolve().parent.mkdir(parents=True, exist_ok=True)
+        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.resolve().parent))
+    except OSError as e:
+        store.close()
+        return _err(f"--parquet: cannot write to {out} ({e.strerror or e})", 2)
+    try:
+        with store:
+            for n in names:
+                if not store.study_members(n, args.actuator):
+                    shutil.rmtree(stage, ignore_errors=True)
+                    return _err(f"study: {n!r} ({args.actuator}) is not in {args.db}; run `acrolearn study run {n}`", 2)
+                store.export_parquet(n, args.actuator, stage / n if len(names) > 1 else stage)
+        if out.exists():
+            shutil.rmtree(out)
+        os.replace(stage, out)
+    except StoreRuntimeError as e:
+        shutil.rmtree(stage, ignore_errors=True)
+        return _err(str(e), 1)
+    print(f"wrote {', '.join(sorted(p.name for p in out.rglob('*.parquet')))} to {out}")
+    return 0
+
+
 # ----------------------------------------------------------------------------- main
 def make_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="acrolearn", description="Learning-based energy control of an Acrobot (Dostal et al.)")
@@ -212,9 +489,33 @@ def make_parser() -> argparse.ArgumentParser:
     tr.add_argument("--angle-step", type=float, help="elbow angle step per control step [deg]")
     tr.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE", help="override any parameter")
     tr.add_argument("--workers", type=int, help="processes (default: all cores)")
+    tr.add_argument("--db", help="also record the runs in this results database (DuckDB)")
     tr.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     tr.add_argument("--quiet", action="store_true", help="no progress bar")
     tr.set_defaults(func=cmd_train)
+
+    st = sub.add_parser("study", help="the paper's simulation studies, on a results database")
+    ssub = st.add_subparsers(dest="study_cmd", parser_class=_Parser)
+    sl = ssub.add_parser("list", help="list the studies and their configurations")
+    sl.add_argument("--json", action="store_true")
+    sl.set_defaults(func=cmd_study_list)
+    sr = ssub.add_parser("run", help="run (or finish) every configuration of a study")
+    sr.add_argument("name", help="study name (see `acrolearn study list`), or 'all'")
+    _study_run_args(sr)
+    sr.set_defaults(func=cmd_study_run)
+    ss = ssub.add_parser("status", help="what is done")
+    ss.add_argument("name")
+    ss.add_argument("--actuator", choices=["paper", "physical"], default="paper")
+    ss.add_argument("--db", default="results.duckdb")
+    ss.add_argument("--json", action="store_true")
+    ss.set_defaults(func=cmd_study_status)
+    se = ssub.add_parser("export", help="write a study's tables as Parquet")
+    se.add_argument("name")
+    se.add_argument("--actuator", choices=["paper", "physical"], default="paper")
+    se.add_argument("--db", default="results.duckdb")
+    se.add_argument("--parquet", required=True, metavar="DIR", help="output folder")
+    se.add_argument("--overwrite", action="store_true")
+    se.set_defaults(func=cmd_study_export)
     return p
 
 

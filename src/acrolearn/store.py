@@ -1,0 +1,451 @@
+"""The results database: an embedded DuckDB file that every command can add to.
+
+Tables (plain SQL answers questions such as "final LC30 per configuration")::
+
+    meta            (key, value)                       format marker and schema version
+    configurations  (config_id, name, description, config_toml, actuator_model, n_states,
+                     n_actions, episodes, steps_per_episode, ...)   one row per distinct config
+    studies         (study, actuator, title, runs_planned, ...)     a study run under one actuator
+    study_configs   (study, actuator, label, config_id, position)   which configs a study holds
+    runs            (config_id, run, seed, status, steps, final_lc30, first_lc, wall_seconds,
+                     kernel_seconds, merge_seconds, pi_seconds, steps_per_second, backend, ...)
+    episodes        (config_id, run, episode, mean_reward, lc30, mean_energy, grid_exits, ...)
+    trajectories    (config_id, run, episode, sample, t, theta, theta_d, u, energy, reward)
+    value_functions (config_id, run, state, i_theta, i_thetad, v, policy)
+
+A configuration is identified by a hash of its resolved parameters (name, description
+and the number of runs excluded), so the ICO shared by four studies runs once, and a
+changed parameter is a new configuration, never mixed with old results.  Each finished
+run is written in one transaction (its ``runs`` row together with all its episodes,
+trajectories and values), so a runner killed at any moment leaves only whole runs behind.
+
+Timing columns (their values differ between two identical runs): ``runs.wall_seconds``,
+``kernel_seconds``, ``merge_seconds``, ``pi_seconds``, ``steps_per_second``,
+``finished_at``, ``backend`` and ``episodes.pi_seconds``, ``episodes.episode_seconds_wall``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .analysis import final_lc30, moving_average
+from .config import Config
+from .engine import EPISODE_COLUMNS, REC_FIELDS, RunResult
+from .provenance import provenance
+
+FORMAT = "acrolearn-results"
+SCHEMA_VERSION = "1"
+TIMING_COLUMNS = {
+    "runs": ("wall_seconds", "kernel_seconds", "merge_seconds", "pi_seconds", "steps_per_second",
+             "finished_at", "backend"),
+    "episodes": ("pi_seconds", "episode_seconds_wall"),
+    "studies": ("created_at",),
+    "configurations": ("created_at",),
+}
+TABLES = ("meta", "configurations", "studies", "study_configs", "runs", "episodes", "trajectories",
+          "value_functions")
+
+
+class StoreInputError(ValueError):
+    """The file given is not an acrolearn database (bad input: exit code 2)."""
+
+
+class StoreRuntimeError(RuntimeError):
+    """The database cannot be used now: locked by another process, disk full (exit code 1)."""
+
+
+_INT_EPISODE_COLS = {"episode", "grid_exits", "explored", "pi_iterations"}
+_EP_COLS = [c for c in EPISODE_COLUMNS if c != "episode"]
+
+_SCHEMA = [
+    "CREATE TABLE IF NOT EXISTS meta (key VARCHAR PRIMARY KEY, value VARCHAR)",
+    """CREATE TABLE IF NOT EXISTS configurations (
+        config_id VARCHAR PRIMARY KEY, name VARCHAR, description VARCHAR, config_toml VARCHAR,
+        actuator_model VARCHAR, n_states INTEGER, n_actions INTEGER, episodes INTEGER,
+        steps_per_episode BIGINT, acrolearn_version VARCHAR, git_commit VARCHAR,
+        created_at TIMESTAMP DEFAULT current_timestamp)""",
+    """CREATE TABLE IF NOT EXISTS studies (
+        study VARCHAR, actuator VARCHAR, title VARCHAR, runs_planned INTEGER,
+        acrolearn_version VARCHAR, git_commit VARCHAR, created_at TIMESTAMP DEFAULT current_timestamp,
+        PRIMARY KEY (study, actuator))""",
+    """CREATE TABLE IF NOT EXISTS study_configs (
+        study VARCHAR, actuator VARCHAR, label VARCHAR, config_id VARCHAR, position INTEGER,
+        PRIMARY KEY (study, actuator, label))""",
+    """CREATE TABLE IF NOT EXISTS runs (
+        config_id VARCHAR, run INTEGER, seed BIGINT, status VARCHAR, steps BIGINT,
+        episodes INTEGER, final_lc30 DOUBLE, first_lc DOUBLE, wall_seconds DOUBLE,
+        kernel_seconds DOUBLE, merge_seconds DOUBLE, pi_seconds DOUBLE, steps_per_second DOUBLE,
+        backend VARCHAR, acrolearn_version VARCHAR, git_commit VARCHAR,
+        finished_at TIMESTAMP DEFAULT current_timestamp, PRIMARY KEY (config_id, run))""",
+    "CREATE TABLE IF NOT EXISTS episodes (config_id VARCHAR, run INTEGER, episode INTEGER, lc30 DOUBLE, "
+    + ", ".join(f"{c} {'BIGINT' if c in _INT_EPISODE_COLS else 'DOUBLE'}" for c in _EP_COLS)
+    + ", PRIMARY KEY (config_id, run, episode))",
+    "CREATE TABLE IF NOT EXISTS trajectories (config_id VARCHAR, run INTEGER, episode INTEGER, sample INTEGER, "
+    + ", ".join(f"{c} DOUBLE" for c in REC_FIELDS) + ")",
+    """CREATE TABLE IF NOT EXISTS value_functions (
+        config_id VARCHAR, run INTEGER, state INTEGER, i_theta INTEGER, i_thetad INTEGER,
+        v DOUBLE, policy INTEGER)""",
+]
+
+
+def _one(cur):
+    """The first row of a result (or None), reading it to the end (DuckDB wants results finished)."""
+    rows = cur.fetchall()
+    return rows[0] if rows else None
+
+
+def config_id(cfg: Config) -> str:
+    """Identity of a configuration: a hash of its resolved parameters.
+
+    ``name``, ``description`` and ``run.runs`` are left out: they do not change what a run
+    computes (run r always uses seed ``run.seed + r``).
+    """
+    d = cfg.to_dict()
+    d.pop("name", None)
+    d.pop("description", None)
+    d["run"] = {k: v for k, v in d["run"].items() if k != "runs"}
+    text = json.dumps(d, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _classify(e: Exception, path: Path) -> Exception:
+    msg = str(e)
+    low = msg.lower()
+    if "lock" in low:
+        return StoreRuntimeError(f"database {path} is locked by another process (one writer at a time)")
+    if "not a valid duckdb database" in low or "not a duckdb" in low or "incompatible" in low:
+        return StoreInputError(f"--db: {path} is not a DuckDB database")
+    if "no space" in low or "file too large" in low or "disk" in low:
+        return StoreRuntimeError(f"database {path}: write failed, disk full ({msg.splitlines()[0]})")
+    return StoreRuntimeError(f"database {path}: {msg.splitlines()[0] if msg else type(e).__name__}")
+
+
+class Store:
+    """An open acrolearn results database.
+
+    ``Store(path)`` creates the file if missing; ``read_only=True`` opens an existing one
+    for reading (several readers may share it, no writer).  Use as a context manager.
+    """
+
+    def __init__(self, path: str | Path, read_only: bool = False, create: bool = True):
+        import duckdb
+
+        self.path = Path(path)
+        if read_only or not create:
+            if not self.path.exists():
+                raise StoreInputError(f"--db: {self.path} does not exist")
+        if self.path.exists() and self.path.is_dir():
+            raise StoreInputError(f"--db: {self.path} is a directory, expected a database file")
+        existed = self.path.exists() and self.path.stat().st_size > 0
+        if not read_only:
+            try:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+            except OSError as e:
+                raise StoreInputError(f"--db: cannot create {self.path.parent} ({e.strerror or e})") from None
+        try:
+            self.con = duckdb.connect(str(self.path), read_only=read_only)
+        except duckdb.Error as e:
+            raise _classify(e, self.path) from None
+        try:
+            if existed:
+                self._check_format()
+            if not read_only:
+                self._create()
+        except Exception:
+            self.con.close()
+            raise
+
+    # ---- lifecycle -------------------------------------------------------------------
+    def close(self):
+        try:
+            self.con.close()
+        except Exception:  # pragma: no cover
+            pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def _check_format(self):
+        tables = {r[0] for r in self.con.execute("SELECT table_name FROM information_schema.tables").fetchall()}
+        if "meta" not in tables:
+            if tables:
+                raise StoreInputError(f"--db: {self.path} is a DuckDB database but not an acrolearn database "
+                                      f"(it has tables {', '.join(sorted(tables)[:5])})")
+            return
+        rows = dict(self.con.execute("SELECT key, value FROM meta").fetchall())
+        if rows.get("format") != FORMAT:
+            raise StoreInputError(f"--db: {self.path} is not an acrolearn database (format {rows.get('format')!r})")
+        if rows.get("schema_version") != SCHEMA_VERSION:
+            raise StoreInputError(f"--db: {self.path} has schema version {rows.get('schema_version')!r}; "
+                                  f"this acrolearn reads version {SCHEMA_VERSION}")
+
+    def _create(self):
+        try:
+            self.con.execute("BEGIN TRANSACTION")
+            for stmt in _SCHEMA:
+                self.con.execute(stmt)
+            prov = provenance()
+            self.con.execute("INSERT OR IGNORE INTO meta VALUES ('format', ?), ('schema_version', ?), "
+                             "('created_by', ?)", [FORMAT, SCHEMA_VERSION,
+                                                   f"acrolearn {prov['acrolearn_version']} ({prov['git_commit']})"])
+            self.con.execute("COMMIT")
+        except Exception as e:
+            self._rollback()
+            raise _classify(e, self.path) from None
+
+    def _rollback(self):
+        try:
+            self.con.execute("ROLLBACK")
+        except Exception:
+            pass
+
+    # ---- writing ---------------------------------------------------------------------
+    def register_config(self, cfg: Config) -> str:
+        """Insert ``cfg`` (if new) and return its config_id."""
+        cid = config_id(cfg)
+        prov = provenance()
+        try:
+            self.con.execute(
+                "INSERT OR IGNORE INTO configurations (config_id, name, description, config_toml, actuator_model, "
+                "n_states, n_actions, episodes, steps_per_episode, acrolearn_version, git_commit) "
+                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                [cid, cfg.name, cfg.description, cfg.to_toml(), cfg.actuator.model, cfg.grid.n_states,
+                 len(cfg.actuator.actions), cfg.run.episodes, cfg.run.steps_per_episode,
+                 prov["acrolearn_version"], prov["git_commit"]])
+        except Exception as e:
+            raise _classify(e, self.path) from None
+        return cid
+
+    def register_study(self, study: str, actuator: str, title: str, runs: int,
+                       members: list[tuple[str, Config]]) -> list[str]:
+        """Record a study's membership (label -> config); returns the config ids in order.
+
+        A study rerun with other parameters (another ``--set``, more runs) updates its
+        membership; results of configurations no longer in it stay in the database.
+        """
+        prov = provenance()
+        try:
+            self.con.execute("BEGIN TRANSACTION")
+            cids = [self.register_config(cfg) for _, cfg in members]
+            self.con.execute("DELETE FROM studies WHERE study = ? AND actuator = ?", [study, actuator])
+            self.con.execute("INSERT INTO studies (study, actuator, title, runs_planned, acrolearn_version, git_commit) "
+                             "VALUES (?, ?, ?, ?, ?, ?)",
+                             [study, actuator, title, runs, prov["acrolearn_version"], prov["git_commit"]])
+            self.con.execute("DELETE FROM study_configs WHERE study = ? AND actuator = ?", [study, actuator])
+            for pos, ((label, _), cid) in enumerate(zip(members, cids)):
+                self.con.execute("INSERT INTO study_configs VALUES (?, ?, ?, ?, ?)", [study, actuator, label, cid, pos])
+            self.con.execute("COMMIT")
+        except Exception as e:
+            self._rollback()
+            raise _classify(e, self.path) from None
+        return cids
+
+    def done_runs(self, cid: str) -> set[int]:
+        return {r[0] for r in self.con.execute("SELECT run FROM runs WHERE config_id = ? AND status = 'done'",
+                                               [cid]).fetchall()}
+
+    def write_run(self, cfg: Config, result: RunResult, backend: str = "local", replace: bool = False) -> str:
+        """Write one finished run, atomically; returns its config_id.
+
+        With ``replace`` an earlier row of the same (config, run) is replaced (used by
+        ``train --db``); otherwise a run already present is left as it is.
+        """
+        import pyarrow as pa
+
+        cid = config_id(cfg)
+        ep = result.episodes
+        n = len(ep["episode"])
+        lc = np.asarray(ep["mean_reward"], dtype=float)
+        ep_cols = {"config_id": pa.array([cid] * n), "run": np.full(n, result.run, dtype=np.int32),
+                   "episode": np.asarray(ep["episode"], dtype=np.int32), "lc30": moving_average(lc)}
+        for c in _EP_COLS:
+            ep_cols[c] = np.asarray(ep[c], dtype=np.int64 if c in _INT_EPISODE_COLS else np.float64)
+        episodes = pa.table(ep_cols)
+        parts = []
+        for e, rec in sorted(result.recordings.items()):
+            m = len(rec)
+            d = {"config_id": pa.array([cid] * m), "run": np.full(m, result.run, dtype=np.int32),
+                 "episode": np.full(m, e, dtype=np.int32), "sample": np.arange(m, dtype=np.int32)}
+            for i, k in enumerate(REC_FIELDS):
+                d[k] = np.ascontiguousarray(rec[:, i], dtype=np.float64)
+            parts.append(pa.table(d))
+        traj = pa.concat_tables(parts) if parts else None
+        v = np.asarray(result.model.v, dtype=np.float64)
+        pol = np.asarray(result.model.policy, dtype=np.int32)
+        ns = v.size
+        nv = cfg.grid.n_thetad
+        states = np.arange(ns, dtype=np.int32)
+        term = states == ns - 1
+        values = pa.table({"config_id": pa.array([cid] * ns), "run": np.full(ns, result.run, dtype=np.int32),
+                           "state": states, "i_theta": pa.array(np.where(term, -1, states // nv), mask=term),
+                           "i_thetad": pa.array(np.where(term, -1, states % nv), mask=term), "v": v,
+                           "policy": pol})
+        prov = provenance()
+        busy = result.wall_seconds
+        row = [cid, result.run, result.seed, "done", result.steps, n, final_lc30(lc) if n else None,
+               float(lc[0]) if n else None, result.wall_seconds, result.kernel_seconds, result.merge_seconds,
+               result.pi_seconds, result.steps / busy if busy else None, backend, prov["acrolearn_version"],
+               prov["git_commit"]]
+        con = self.con
+        try:
+            con.execute("BEGIN TRANSACTION")
+            self.register_config(cfg)
+            exists = _one(con.execute("SELECT count(*) FROM runs WHERE config_id = ? AND run = ?",
+                                      [cid, result.run]))[0]
+            if exists and not replace:
+                con.execute("ROLLBACK")
+                return cid
+            if exists:
+                for t in ("runs", "episodes", "trajectories", "value_functions"):
+                    con.execute(f"DELETE FROM {t} WHERE config_id = ? AND run = ?", [cid, result.run])
+            con.register("_ep", episodes)
+            con.execute("INSERT INTO episodes BY NAME SELECT * FROM _ep")
+            con.unregister("_ep")
+            if traj is not None:
+                con.register("_tr", traj)
+                con.execute("INSERT INTO trajectories BY NAME SELECT * FROM _tr")
+                con.unregister("_tr")
+            con.register("_vf", values)
+            con.execute("INSERT INTO value_functions BY NAME SELECT * FROM _vf")
+            con.unregister("_vf")
+            con.execute("INSERT INTO runs (config_id, run, seed, status, steps, episodes, final_lc30, first_lc, "
+                        "wall_seconds, kernel_seconds, merge_seconds, pi_seconds, steps_per_second, backend, "
+                        "acrolearn_version, git_commit) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)", row)
+            con.execute("COMMIT")
+        except Exception as e:
+            self._rollback()
+            raise _classify(e, self.path) from None
+        return cid
+
+    # ---- reading ---------------------------------------------------------------------
+    def config(self, cid: str) -> Config:
+        row = _one(self.con.execute("SELECT config_toml FROM configurations WHERE config_id = ?", [cid]))
+        if row is None:
+            raise KeyError(cid)
+        return Config.from_toml(row[0])
+
+    def studies(self) -> list[dict]:
+        rows = self.con.execute("SELECT study, actuator, title, runs_planned FROM studies ORDER BY study, actuator"
+                                ).fetchall()
+        return [dict(zip(("study", "actuator", "title", "runs_planned"), r)) for r in rows]
+
+    def study_members(self, study: str, actuator: str) -> list[tuple[str, str]]:
+        """(label, config_id) of a study, in its order."""
+        return [(r[0], r[1]) for r in self.con.execute(
+            "SELECT label, config_id FROM study_configs WHERE study = ? AND actuator = ? ORDER BY position",
+            [study, actuator]).fetchall()]
+
+    def study_status(self, study: str, actuator: str) -> list[dict]:
+        """Per configuration: label, config_id, runs done, runs planned, final LC30 mean and sigma."""
+        planned = _one(self.con.execute("SELECT runs_planned FROM studies WHERE study = ? AND actuator = ?",
+                                        [study, actuator]))
+        if planned is None:
+            return []
+        rows = self.con.execute(
+            """SELECT sc.label, sc.config_id, count(r.run) AS done, avg(r.final_lc30), stddev_pop(r.final_lc30),
+                      sum(r.steps), sum(r.wall_seconds)
+               FROM study_configs sc LEFT JOIN runs r
+                 ON r.config_id = sc.config_id AND r.status = 'done' AND r.run < ?
+               WHERE sc.study = ? AND sc.actuator = ? GROUP BY sc.label, sc.config_id, sc.position
+               ORDER BY sc.position""", [planned[0], study, actuator]).fetchall()
+        return [{"label": r[0], "config_id": r[1], "runs_done": int(r[2]), "runs_planned": int(planned[0]),
+                 "final_lc30_mean": r[3], "final_lc30_std": r[4], "steps": int(r[5] or 0),
+                 "run_seconds": float(r[6] or 0.0)} for r in rows]
+
+    def run_ids(self, cid: str, limit: int | None = None) -> list[int]:
+        q = "SELECT run FROM runs WHERE config_id = ? AND status = 'done' ORDER BY run"
+        runs = [r[0] for r in self.con.execute(q, [cid]).fetchall()]
+        return runs if limit is None else [r for r in runs if r < limit]
+
+    def episode_matrix(self, cid: str, column: str = "mean_reward", runs: list[int] | None = None) -> np.ndarray:
+        """(runs x episodes) array of one per-episode column, runs in order."""
+        if column not in set(_EP_COLS) | {"lc30"}:
+            raise ValueError(f"column: unknown episode column {column!r}")
+        runs = self.run_ids(cid) if runs is None else runs
+        if not runs:
+            return np.zeros((0, 0))
+        res = self.con.execute(
+            f"SELECT run, episode, {column} FROM episodes WHERE config_id = ? AND run IN "
+            f"(SELECT unnest(?::INTEGER[])) ORDER BY run, episode", [cid, runs]).fetchnumpy()
+        n_ep = int(res["episode"].max()) if len(res["episode"]) else 0
+        out = np.full((len(runs), n_ep), np.nan)
+        idx = {r: i for i, r in enumerate(runs)}
+        ri = np.array([idx[int(r)] for r in res["run"]], dtype=np.int64)
+        out[ri, res["episode"].astype(np.int64) - 1] = np.asarray(res[column], dtype=float)
+        return out
+
+    def runs_table(self, cid: str) -> list[dict]:
+        cur = self.con.execute("SELECT * FROM runs WHERE config_id = ? ORDER BY run", [cid])
+        names = [d[0] for d in cur.description]
+        return [dict(zip(names, r)) for r in cur.fetchall()]
+
+    def trajectory(self, cid: str, run: int, episode: int) -> np.ndarray:
+        """(n, len(REC_FIELDS)) recorded samples of one episode (empty if not recorded)."""
+        res = self.con.execute(
+            f"SELECT {', '.join(REC_FIELDS)} FROM trajectories WHERE config_id = ? AND run = ? AND episode = ? "
+            "ORDER BY sample", [cid, run, episode]).fetchnumpy()
+        return np.column_stack([np.asarray(res[k], dtype=float) for k in REC_FIELDS]) if len(res["t"]) else \
+            np.zeros((0, len(REC_FIELDS)))
+
+    def recorded_episodes(self, cid: str, run: int) -> list[int]:
+        return [r[0] for r in self.con.execute(
+            "SELECT DISTINCT episode FROM trajectories WHERE config_id = ? AND run = ? ORDER BY episode",
+            [cid, run]).fetchall()]
+
+    def value_function(self, cid: str, run: int) -> tuple[np.ndarray, np.ndarray]:
+        res = self.con.execute("SELECT v, policy FROM value_functions WHERE config_id = ? AND run = ? ORDER BY state",
+                               [cid, run]).fetchnumpy()
+        return np.asarray(res["v"], dtype=float), np.asarray(res["policy"], dtype=np.int64)
+
+    # ---- export ----------------------------------------------------------------------
+    def export_parquet(self, study: str, actuator: str, out: Path) -> list[Path]:
+        """Write the study's rows of every table as Parquet files in ``out``."""
+        out = Path(out)
+        members = self.study_members(study, actuator)
+        cids = [c for _, c in members]
+        prov = provenance()
+        queries = {
+            "studies": ("SELECT * FROM studies WHERE study = ? AND actuator = ?", [study, actuator]),
+            "study_configs": ("SELECT * FROM study_configs WHERE study = ? AND actuator = ?", [study, actuator]),
+        }
+        for t in ("configurations", "runs", "episodes", "trajectories", "value_functions"):
+            queries[t] = (f"SELECT * FROM {t} WHERE config_id IN (SELECT unnest(?::VARCHAR[]))", [cids])
+        import pyarrow.parquet as pq
+
+        paths = []
+        for t, (q, params) in queries.items():
+            p = out / f"{t}.parquet"
+            try:
+                table = self.con.sql(q, params=params).to_arrow_table()
+                meta = {k.encode(): str(v).encode() for k, v in {**prov, "study": study, "actuator": actuator,
+                                                                 "table": t}.items()}
+                table = table.replace_schema_metadata({**(table.schema.metadata or {}), **meta})
+                pq.write_table(table, p)
+            except OSError as e:
+                raise StoreRuntimeError(f"writing {p} failed: {e.strerror or e}") from None
+            paths.append(p)
+        return paths
+
+    def table_rows(self, table: str, drop_timing: bool = True) -> list[tuple]:
+        """All rows of a table, sorted, without timing columns (to compare two databases)."""
+        if table not in TABLES:
+            raise ValueError(table)
+        cols = [r[0] for r in self.con.execute(
+            "SELECT column_name FROM information_schema.columns WHERE table_name = ? ORDER BY ordinal_position",
+            [table]).fetchall()]
+        if drop_timing:
+            cols = [c for c in cols if c not in TIMING_COLUMNS.get(table, ())]
+            if table == "meta":
+                return sorted(r for r in self.con.execute("SELECT key, value FROM meta WHERE key <> 'created_by'"
+                                                          ).fetchall())
+        sel = ", ".join(cols)
+        rows = self.con.execute(f"SELECT {sel} FROM {table} ORDER BY {sel}").fetchall()
+        # NaN != NaN: compare them as a marker
+        return [tuple("NaN" if isinstance(x, float) and x != x else x for x in r) for r in rows]

@@ -1,0 +1,237 @@
+"""The results database and the resumable study runner (small studies, short episodes)."""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import signal
+import subprocess
+import sys
+import time
+
+import duckdb
+import numpy as np
+import pytest
+
+from acrolearn.config import load_preset
+from acrolearn.store import TABLES, Store, StoreInputError, config_id
+
+REF_SECONDS: list[float] = []
+SMALL = ["--runs", "2", "--set", "run.episodes=4", "--set", "run.episode_seconds=8"]
+
+
+def cli(*args, env=None, preexec_fn=None, timeout=240):
+    e = dict(os.environ)
+    e.update(env or {})
+    return subprocess.run([sys.executable, "-m", "acrolearn", *args], capture_output=True, text=True,
+                          env=e, preexec_fn=preexec_fn, timeout=timeout)
+
+
+def contents(path):
+    with Store(path, read_only=True) as s:
+        return {t: s.table_rows(t) for t in TABLES}
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """An uninterrupted run of the small `mass` study."""
+    db = tmp_path_factory.mktemp("ref") / "ref.duckdb"
+    t0 = time.perf_counter()
+    r = cli("study", "run", "mass", "--db", str(db), "--quiet", *SMALL)
+    assert r.returncode == 0, r.stderr
+    REF_SECONDS.append(time.perf_counter() - t0)
+    return db
+
+
+def test_study_tables_and_sql(reference):
+    con = duckdb.connect(str(reference), read_only=True)
+    rows = con.execute("""
+        SELECT sc.label, count(*), avg(r.final_lc30)
+        FROM study_configs sc JOIN runs r USING (config_id)
+        WHERE sc.study = 'mass' GROUP BY sc.label, sc.position ORDER BY sc.position""").fetchall()
+    con.close()
+    assert [r[0] for r in rows] == ["m2-1.0", "m2-1.5", "ico", "m2-3.0", "m2-4.0"]
+    assert all(r[1] == 2 for r in rows)
+    with Store(reference, read_only=True) as s:
+        (label, cid), = [m for m in s.study_members("mass", "paper") if m[0] == "ico"]
+        lc = s.episode_matrix(cid)
+        assert lc.shape == (2, 4) and np.all(lc < 0)
+        # the stored LC30 and final LC30 agree with the stored per-episode rewards
+        runs = s.runs_table(cid)
+        assert runs[0]["final_lc30"] == pytest.approx(lc[0].mean())
+        assert sorted(s.recorded_episodes(cid, 0)) == [1, 4]
+        traj = s.trajectory(cid, 0, 1)
+        assert traj.shape[1] == 6 and traj.shape[0] == 80
+        v, pol = s.value_function(cid, 1)
+        assert v.shape == (1441,) and pol.shape == (1441,)
+        cfg = s.config(cid)
+        assert cfg.plant.m2 == 2.0 and config_id(cfg) == cid
+
+
+def test_status_json_and_export(reference, tmp_path):
+    r = cli("study", "status", "mass", "--db", str(reference), "--json")
+    assert r.returncode == 0, r.stderr
+    st = json.loads(r.stdout)
+    ico = st["configurations"]["ico"]
+    assert ico["runs_done"] == 2 and ico["runs_planned"] == 2
+    assert ico["final_lc30_mean"] < 0 and ico["final_lc30_std"] >= 0
+    out = tmp_path / "pq"
+    r = cli("study", "export", "mass", "--db", str(reference), "--parquet", str(out))
+    assert r.returncode == 0, r.stderr
+    import pyarrow.parquet as pq
+
+    t = pq.read_table(out / "runs.parquet")
+    assert t.num_rows == 10
+    assert b"git_commit" in t.schema.metadata and b"acrolearn_version" in t.schema.metadata
+    assert pq.read_table(out / "configurations.parquet").num_rows == 5
+
+
+def test_resume_after_sigkill_gives_identical_database(reference, tmp_path):
+    db = tmp_path / "killed.duckdb"
+    rng = np.random.default_rng(7)
+    args = [sys.executable, "-m", "acrolearn", "study", "run", "mass", "--db", str(db), "--quiet", *SMALL]
+    kills = 0
+    # random moments within an uninterrupted run's duration (start-up included)
+    for delay in rng.uniform(0.2, 0.9, size=3) * REF_SECONDS[0]:
+        p = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(delay)
+        if p.poll() is None:
+            p.send_signal(signal.SIGKILL)
+            kills += 1
+        p.wait()
+    r = cli("study", "run", "mass", "--db", str(db), "--quiet", *SMALL)
+    assert r.returncode == 0, r.stderr
+    assert kills >= 1
+    assert contents(db) == contents(reference)
+
+
+def test_sigint_saves_finished_runs_and_resumes(reference, tmp_path):
+    db = tmp_path / "int.duckdb"
+    args = [sys.executable, "-m", "acrolearn", "study", "run", "mass", "--db", str(db), "--quiet", *SMALL]
+    p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(0.7 * REF_SECONDS[0])
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=60)
+    if p.returncode != 0:  # it may have finished before the signal
+        assert p.returncode == 130 and len(err.strip().splitlines()) == 1 and "interrupted" in err
+    r = cli("study", "run", "mass", "--db", str(db), "--quiet", *SMALL)
+    assert r.returncode == 0, r.stderr
+    assert contents(db) == contents(reference)
+
+
+def test_changed_configuration_is_a_new_configuration(reference, tmp_path):
+    db = tmp_path / "c.duckdb"
+    db.write_bytes(reference.read_bytes())
+    r = cli("study", "run", "mass", "--db", str(db), "--quiet", *SMALL, "--set", "learner.epsilon=0.2")
+    assert r.returncode == 0, r.stderr
+    with Store(db, read_only=True) as s:
+        n_cfg = s.con.execute("SELECT count(*) FROM configurations").fetchall()[0][0]
+        n_runs = s.con.execute("SELECT count(*) FROM runs").fetchall()[0][0]
+        new = [c for _, c in s.study_members("mass", "paper")]
+    assert n_cfg == 10 and n_runs == 20  # the old results are kept, nothing mixed
+    old = contents(reference)["study_configs"]
+    assert not set(new) & {row[3] for row in old}
+
+
+def test_train_db_records_into_the_same_database(tmp_path):
+    db = tmp_path / "t.duckdb"
+    r = cli("train", "--preset", "ico", "--runs", "1", "--episodes", "3", "--episode-seconds", "5", "--db", str(db),
+            "--quiet", "--json")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    with Store(db, read_only=True) as s:
+        assert s.study_members("train", "paper") == [("ico", summary["config_id"])]
+        assert s.episode_matrix(summary["config_id"]).shape == (1, 3)
+
+
+def test_cfg_id_ignores_name_and_runs():
+    a = load_preset("ico")
+    b = load_preset("ico", {"run.runs": 3, "name": "other"})
+    c = load_preset("ico", {"learner.gamma": 0.99})
+    assert config_id(a) == config_id(b) != config_id(c)
+    assert config_id(load_preset("m2-3.0")) != config_id(a)
+
+
+# ----------------------------------------------------------------------------- bad input, faults
+def test_unknown_study_and_not_an_acrolearn_database(tmp_path):
+    r = cli("study", "run", "nope", "--db", str(tmp_path / "x.duckdb"))
+    assert r.returncode == 2 and "study" in r.stderr and "discretization" in r.stderr
+    assert not (tmp_path / "x.duckdb").exists()
+    text = tmp_path / "text.duckdb"
+    text.write_text("not a database\n" * 100)
+    r = cli("study", "run", "mass", "--db", str(text), *SMALL)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "--db" in r.stderr
+    assert text.read_text().startswith("not a database")
+    other = tmp_path / "other.duckdb"
+    con = duckdb.connect(str(other))
+    con.execute("CREATE TABLE customers (id INTEGER)")
+    con.close()
+    r = cli("study", "status", "mass", "--db", str(other))
+    assert r.returncode == 2 and "not an acrolearn database" in r.stderr
+    with pytest.raises(StoreInputError):
+        Store(other)
+
+
+def test_locked_database_exit_1(reference, tmp_path):
+    db = tmp_path / "l.duckdb"
+    db.write_bytes(reference.read_bytes())
+    holder = subprocess.Popen([sys.executable, "-c", f"import duckdb,time; c=duckdb.connect({str(db)!r}); "
+                               "print('ready', flush=True); time.sleep(60)"], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "ready"
+        r = cli("study", "run", "mass", "--db", str(db), *SMALL)
+        assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1 and "locked" in r.stderr
+    finally:
+        holder.kill()
+        holder.wait()
+    assert contents(db) == contents(reference)
+
+
+def test_disk_full_exit_1_and_no_finished_run_lost(reference, tmp_path):
+    db = tmp_path / "full.duckdb"
+    db.write_bytes(reference.read_bytes())
+    limit = 48 * 1024  # the WAL grows past this within the first few runs
+
+    def small_disk():  # in the child: a file-size limit, which DuckDB's own writes hit too
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    r = cli("study", "run", "mass", "--db", str(db), "--quiet", "--runs", "4", "--set", "run.episodes=4",
+            "--set", "run.episode_seconds=8", preexec_fn=small_disk)
+    assert r.returncode == 1, (r.returncode, r.stderr)
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    with Store(db, read_only=True) as s:
+        runs = s.con.execute("SELECT count(*) FROM runs").fetchall()[0][0]
+    assert runs >= 10  # the ten runs committed before are all there
+    r = cli("study", "run", "mass", "--db", str(db), "--quiet", "--runs", "4", "--set", "run.episodes=4",
+            "--set", "run.episode_seconds=8")
+    assert r.returncode == 0, r.stderr
+    with Store(db, read_only=True) as s:
+        assert s.con.execute("SELECT count(*) FROM runs").fetchall()[0][0] == 20
+
+
+# ----------------------------------------------------------------------------- ray
+try:
+    import ray
+except ImportError:  # pragma: no cover - the test extra installs it
+    ray = None
+
+
+@pytest.mark.skipif(ray is None, reason="Ray is not installed")
+def test_ray_backend_matches_local(reference, tmp_path):
+    db = tmp_path / "ray.duckdb"
+    r = cli("study", "run", "mass", "--db", str(db), "--quiet", "--backend", "ray", "--workers", "2", *SMALL,
+            timeout=400)
+    assert r.returncode == 0, r.stderr
+    got, want = contents(db), contents(reference)
+    assert got == want
+
+
+@pytest.mark.skipif(ray is None, reason="Ray is not installed")
+def test_ray_address_not_answering_exit_1(tmp_path):
+    db = tmp_path / "r.duckdb"
+    r = cli("study", "run", "mass", "--db", str(db), "--backend", "ray", "--address", "127.0.0.1:9", *SMALL,
+            env={"RAY_gcs_rpc_server_connect_timeout_s": "3"}, timeout=200)
+    assert r.returncode == 1, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "--address" in r.stderr

@@ -294,8 +294,10 @@ def load_claims(path: str | Path | None = None, known_labels: Sequence[str] | No
 # --------------------------------------------------------------------------- metrics
 def _ep_index(n: int, k, what: str) -> int:
     k = int(k)
-    if k == 0 or abs(k) > n:
-        raise ValueError(f"{what}: episode {k} outside 1..{n}")
+    if k == 0:
+        raise ValueError(f"{what}: episode 0 does not exist (episodes are 1-based)")
+    if abs(k) > n:  # a shorter run than the claim speaks of (e.g. a test-sized study)
+        raise NoData(f"{what}: episode {k} (the runs have {n})")
     return k - 1 if k > 0 else n + k
 
 

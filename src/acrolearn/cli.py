@@ -466,6 +466,56 @@ def cmd_study_export(args) -> int:
     return 0
 
 
+# ----------------------------------------------------------------------------- report
+def cmd_report(args) -> int:
+    from .report import ReportInputError, build_db_report, build_run_report
+    from .store import StoreInputError, StoreRuntimeError
+
+    if (args.db is None) == (args.run is None):
+        return _err("report: give exactly one of --db FILE or --run DIR", 2)
+    try:
+        if args.run is not None:
+            path = build_run_report(Path(args.run), Path(args.out))
+        else:
+            with _open_read(args.db) as store:
+                path = build_db_report(store, Path(args.out), [args.actuator] if args.actuator else None)
+    except (ReportInputError, StoreInputError, ConfigError) as e:
+        return _err(str(e), 2)
+    except StoreRuntimeError as e:
+        return _err(str(e), 1)
+    except OSError as e:
+        return _err(f"writing {args.out} failed: {e.strerror or e}; nothing written", 1)
+    print(f"report written to {path}")
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    from .report import ReportInputError, build_db_report
+    from .store import StoreInputError, StoreRuntimeError
+    from .studies import list_studies
+
+    names = list(list_studies())
+    code, summary = run_studies_cli(names, args, title="simulation study")
+    if code:
+        return code
+    try:
+        with _open_read(args.db) as store:
+            path = build_db_report(store, Path(args.out), [args.actuator])
+    except (ReportInputError, StoreInputError) as e:
+        return _err(str(e), 2)
+    except (StoreRuntimeError, OSError) as e:
+        return _err(f"report: {e}", 1)
+    summary["report"] = str(path)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        for n in names:
+            _print_status(n, args.actuator, summary["configurations"][n])
+        print(f"{summary['runs_written']} runs written in {summary['wall_seconds']:.1f} s to {args.db}; "
+              f"report: {path}")
+    return 0
+
+
 # ----------------------------------------------------------------------------- main
 def make_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="acrolearn", description="Learning-based energy control of an Acrobot (Dostal et al.)")
@@ -516,6 +566,20 @@ def make_parser() -> argparse.ArgumentParser:
     se.add_argument("--parquet", required=True, metavar="DIR", help="output folder")
     se.add_argument("--overwrite", action="store_true")
     se.set_defaults(func=cmd_study_export)
+
+    rp = sub.add_parser("report", help="write a static HTML report (figures, tables, claims)")
+    rp.add_argument("--db", help="results database")
+    rp.add_argument("--run", help="one `acrolearn train --out` folder")
+    rp.add_argument("--out", default="report", help="output folder (default: report/)")
+    rp.add_argument("--actuator", choices=["paper", "physical"], help="only this actuator's studies")
+    rp.set_defaults(func=cmd_report)
+
+    rr = sub.add_parser("reproduce", help="run the paper's studies and write the report")
+    rsub = rr.add_subparsers(dest="what", parser_class=_Parser)
+    rs = rsub.add_parser("simulation", help="all four simulation studies, then the report")
+    _study_run_args(rs)
+    rs.add_argument("--out", default="report", help="report folder (default: report/)")
+    rs.set_defaults(func=cmd_reproduce)
     return p
 
 

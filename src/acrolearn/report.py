@@ -1,0 +1,429 @@
+"""A static HTML report (no server needed) of a results database or of one training folder.
+
+``build_db_report(store, out)`` draws every figure of the paper's simulation study from the
+database, tabulates final LC30 mean +- sigma per configuration, and checks each claim of
+``claims.toml`` against the data (the verdict rule is stated on the page).
+``build_run_report(run_dir, out)`` does the same for one ``acrolearn train --out`` folder.
+Figures are PNG (shown) and SVG (linked) with provenance metadata; the page records the
+acrolearn version, the git commit and the configuration of everything on it.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import html
+import json
+import os
+import re
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import plots
+from .analysis import final_lc30
+from .config import Config
+from .engine import REC_FIELDS
+from .provenance import provenance
+
+_E = REC_FIELDS.index("energy")
+
+
+class ReportInputError(ValueError):
+    """The report's input cannot be used (bad input: exit code 2)."""
+
+
+@dataclass
+class ConfigData:
+    """Everything the report draws for one configuration."""
+
+    label: str
+    cfg: Config
+    config_id: str
+    lc: np.ndarray  # runs x episodes
+    energy: np.ndarray  # runs x episodes, mean h per episode
+    exits: np.ndarray  # runs x episodes
+    run_ids: list[int]
+    recordings: callable = field(repr=False, default=None)  # run -> {episode: array}
+    values: callable = field(repr=False, default=None)  # run -> v
+
+    @property
+    def finals(self) -> np.ndarray:
+        return np.array([final_lc30(x) for x in self.lc]) if self.lc.size else np.zeros(0)
+
+    @property
+    def best_run(self) -> int | None:
+        if not self.lc.size:
+            return None
+        return self.run_ids[int(np.argmax(self.finals))]
+
+
+# ----------------------------------------------------------------------------- data sources
+def db_config_data(store, label: str, cid: str, runs_planned: int | None = None) -> ConfigData:
+    cfg = store.config(cid)
+    run_ids = store.run_ids(cid, runs_planned)
+    lc = store.episode_matrix(cid, "mean_reward", run_ids)
+    en = store.episode_matrix(cid, "mean_energy", run_ids)
+    ex = store.episode_matrix(cid, "grid_exits", run_ids)
+
+    def recs(run):
+        return {e: store.trajectory(cid, run, e) for e in store.recorded_episodes(cid, run)}
+
+    def vals(run):
+        return store.value_function(cid, run)[0]
+
+    return ConfigData(label, cfg, cid, lc, en, ex, run_ids, recs, vals)
+
+
+def run_dir_data(run_dir: Path) -> ConfigData:
+    """A ``train --out`` folder: config.toml, metrics.parquet, trajectories.parquet, models/."""
+    import pyarrow.parquet as pq
+
+    from .artifacts import load_model
+    from .store import config_id
+
+    run_dir = Path(run_dir)
+    need = [run_dir / "config.toml", run_dir / "metrics.parquet"]
+    for p in need:
+        if not p.is_file():
+            raise ReportInputError(f"--run: {run_dir} is not an acrolearn training folder (missing {p.name})")
+    try:
+        cfg = Config.from_toml(need[0].read_text())
+        m = pq.read_table(need[1]).to_pydict()
+    except Exception as e:
+        raise ReportInputError(f"--run: cannot read {run_dir} ({str(e).splitlines()[0]})") from None
+    runs = sorted(set(m["run"]))
+    n_ep = max(m["episode"])
+
+    def mat(col):
+        out = np.full((len(runs), n_ep), np.nan)
+        idx = {r: i for i, r in enumerate(runs)}
+        for r, e, v in zip(m["run"], m["episode"], m[col]):
+            out[idx[r], e - 1] = v
+        return out
+
+    traj = {}
+    tp = run_dir / "trajectories.parquet"
+    if tp.is_file():
+        t = pq.read_table(tp).to_pydict()
+        if t.get("run"):
+            cols = np.column_stack([np.asarray(t[k], dtype=float) for k in REC_FIELDS])
+            run_a = np.asarray(t["run"])
+            ep_a = np.asarray(t["episode"])
+            for r in set(t["run"]):
+                traj[r] = {int(e): cols[(run_a == r) & (ep_a == e)] for e in sorted(set(ep_a[run_a == r]))}
+
+    def vals(run):
+        p = run_dir / "models" / f"run-{run:03d}.npz"
+        if not p.is_file():
+            return None
+        return load_model(p)[0].v
+
+    return ConfigData(cfg.name, cfg, config_id(cfg), mat("mean_reward"), mat("mean_energy"), mat("grid_exits"),
+                      runs, lambda run: traj.get(run, {}), vals)
+
+
+# ----------------------------------------------------------------------------- figures
+def _slug(s: str) -> str:
+    return re.sub(r"[^A-Za-z0-9]+", "-", s).strip("-").lower()
+
+
+class _Figures:
+    def __init__(self, out: Path, source: str):
+        self.dir = out / "figures"
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.source = source
+        self.items: list[tuple[str, str, str]] = []
+
+    def save(self, fig, name: str, caption: str, meta: dict) -> str:
+        base = self.dir / _slug(name)
+        plots.save_figure(fig, base, {"title": caption, "source": self.source, **meta})
+        return self._html(base.name, caption)
+
+    @staticmethod
+    def _html(stem: str, caption: str) -> str:
+        c = html.escape(caption)
+        return (f'<figure><img src="figures/{stem}.png" alt="{c}" loading="lazy">'
+                f'<figcaption>{c} <a href="figures/{stem}.svg">SVG</a></figcaption></figure>')
+
+
+def config_figures(figs: _Figures, d: ConfigData, prefix: str, paper_name: str | None = None) -> list[str]:
+    """The paper's ICO figures for one configuration: energy in episodes 1/100/last, the
+    value function, the mean energy over runs, the best run's LC with its LC30."""
+    out = []
+    if not d.lc.size:
+        return out
+    cfg = d.cfg
+    meta = {"config": d.label, "config_id": d.config_id, "config_toml": cfg.to_toml()}
+    target = cfg.target_value
+    coeff = cfg.energy_coefficient
+    best = d.best_run
+    name = paper_name or d.label
+    recs = d.recordings(best) if d.recordings else {}
+    recs = {e: r for e, r in recs.items() if len(r)}
+    if recs:
+        fig = plots.energy_episodes(recs, target, coeff, title=f"{name}: energy of the first pendulum, best run {best}")
+        out.append(figs.save(fig, f"{prefix}-{d.label}-energy-episodes",
+                             f"{name}: energy of the first pendulum in episodes {', '.join(map(str, sorted(recs)))} "
+                             f"(run {best})", meta))
+    v = d.values(best) if d.values else None
+    if v is not None and len(v) == cfg.grid.n_states:
+        fig = plots.value_function(v, cfg.grid.n_theta, cfg.grid.n_thetad, cfg.grid.thetad_max, coeff, target,
+                                   title=f"{name}: value function after {d.lc.shape[1]} policy iterations (run {best})")
+        out.append(figs.save(fig, f"{prefix}-{d.label}-value-function",
+                             f"{name}: value function obtained from {d.lc.shape[1]} policy iterations, with the "
+                             "target-energy curve h = H_d", meta))
+    ep = np.arange(1, d.energy.shape[1] + 1)
+    fig = plots.mean_energy(ep, d.energy, target, x_label="episode",
+                            title=f"{name}: mean energy per episode over {len(d.run_ids)} runs")
+    out.append(figs.save(fig, f"{prefix}-{d.label}-mean-energy",
+                         f"{name}: energy averaged over {len(d.run_ids)} runs (mean ± σ)", meta))
+    i = d.run_ids.index(best)
+    fig = plots.best_run_lc(d.lc[i], title=f"{name}: best of {len(d.run_ids)} runs (run {best})")
+    out.append(figs.save(fig, f"{prefix}-{d.label}-best-run", f"{name}: best result of {len(d.run_ids)} runs "
+                         f"(final LC30 {d.finals[i]:.3f})", meta))
+    return out
+
+
+# ----------------------------------------------------------------------------- HTML
+_CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;
+color:#222;line-height:1.45}
+h1{font-size:1.6em}h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:2em}
+table{border-collapse:collapse;margin:1em 0;font-size:.92em}td,th{border:1px solid #ccc;padding:.3em .6em;
+vertical-align:top}th{background:#f3f3f3}td.num{text-align:right;font-variant-numeric:tabular-nums}
+figure{display:inline-block;margin:.5em;max-width:48%;vertical-align:top}figure img{max-width:100%;height:auto;
+border:1px solid #eee}figcaption{font-size:.85em;color:#555}
+.v-reproduced{background:#d9f2d9}.v-partly{background:#fff3c4}.v-not-reproduced{background:#f7d4d4}
+.v-no-data{background:#eee}code{font-size:.9em}.prov{font-size:.85em;color:#555}
+details pre{background:#f7f7f7;padding:.5em;overflow-x:auto;font-size:.8em}
+"""
+
+
+def _fmt(x, nd=3):
+    if x is None or (isinstance(x, float) and not np.isfinite(x)):
+        return "—"
+    if isinstance(x, (set, frozenset)):
+        return "{" + ", ".join(sorted(map(str, x))) + "}"
+    if isinstance(x, (int, np.integer)):
+        return str(int(x))
+    if isinstance(x, (float, np.floating)):
+        return f"{x:.{nd}f}"
+    return html.escape(str(x))
+
+
+def _config_table(rows: list[ConfigData], planned: int | None) -> str:
+    h = ["<table><tr><th>configuration</th><th>description</th><th>states</th><th>actions</th><th>episodes × s</th>"
+         "<th>runs</th><th>final LC30 mean ± σ</th><th>best run</th><th>LC episode 1</th><th>grid exits / episode"
+         " (last 30)</th></tr>"]
+    for d in rows:
+        f = d.finals
+        c = d.cfg
+        runs = f"{len(d.run_ids)}" + (f"/{planned}" if planned else "")
+        lc = f"{f.mean():.3f} ± {f.std():.3f}" if f.size else "—"
+        best = f"{f.max():.3f}" if f.size else "—"
+        first = f"{np.nanmean(d.lc[:, 0]):.2f}" if d.lc.size else "—"
+        exits = f"{np.nanmean(d.exits[:, -30:]):.2f}" if d.exits.size else "—"
+        h.append(f"<tr><td><b>{html.escape(d.label)}</b></td><td>{html.escape(c.description)}</td>"
+                 f"<td class=num>{c.grid.n_states}</td><td>{html.escape(', '.join(c.actuator.actions))}</td>"
+                 f"<td class=num>{c.run.episodes} × {c.run.episode_seconds:g}</td><td class=num>{runs}</td>"
+                 f"<td class=num>{lc}</td><td class=num>{best}</td><td class=num>{first}</td>"
+                 f"<td class=num>{exits}</td></tr>")
+    h.append("</table>")
+    return "".join(h)
+
+
+def _claims_table(results: list[dict]) -> str:
+    from .claims import verdict_counts
+
+    counts = verdict_counts(results)
+    h = ["<p>" + ", ".join(f"{k}: <b>{v}</b>" for k, v in counts.items()) + "</p>",
+         "<table class=claims><tr><th>claim</th><th>the paper says</th><th>checks (measured)</th>"
+         "<th>verdict</th></tr>"]
+    for r in results:
+        checks = []
+        for ch in r["checks"]:
+            vals = "; ".join(f"{html.escape(k)} = {_fmt(v)}" for k, v in ch["values"].items())
+            res = ch["result"]
+            mark = "✔" if res is True else ("✘" if res is False else "no data")
+            tol = f"<br><small>{html.escape(ch['tolerance'])}</small>" if ch.get("tolerance") else ""
+            checks.append(f"<li>{mark} <code>{html.escape(ch['expr'])}</code><br><small>{vals}</small>{tol}</li>")
+        v = r["verdict"]
+        inc = " (incomplete)" if r.get("incomplete") else ""
+        h.append(f"<tr><td><b>{html.escape(r['id'])}</b><br><small>{html.escape(r['section'])}</small></td>"
+                 f"<td>{html.escape(r['statement'])}</td><td><ul>{''.join(checks)}</ul></td>"
+                 f"<td class='verdict v-{_slug(v)}'>{html.escape(v)}{inc}</td></tr>")
+    h.append("</table>")
+    return "".join(h)
+
+
+def _page(title: str, body: list[str], source: str) -> str:
+    prov = provenance()
+    now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    head = (f"<!DOCTYPE html><html lang=en><head><meta charset=utf-8><title>{html.escape(title)}</title>"
+            f"<meta name=generator content='acrolearn {html.escape(prov['acrolearn_version'])}'>"
+            f"<style>{_CSS}</style></head><body><h1>{html.escape(title)}</h1>"
+            f"<p class=prov>acrolearn {html.escape(prov['acrolearn_version'])}, git commit "
+            f"<code>{html.escape(prov['git_commit'])}</code>; source <code>{html.escape(source)}</code>; "
+            f"generated {now}.</p>")
+    return head + "\n".join(body) + "</body></html>\n"
+
+
+def _configs_details(rows: list[ConfigData]) -> str:
+    parts = ["<details><summary>configurations (resolved TOML)</summary>"]
+    for d in rows:
+        parts.append(f"<h4>{html.escape(d.label)} <small>config_id {d.config_id}</small></h4>"
+                     f"<pre>{html.escape(d.cfg.to_toml())}</pre>")
+    parts.append("</details>")
+    return "".join(parts)
+
+
+# paper figures drawn from one configuration each: (label, paper caption)
+_PAPER_SINGLE = {"ico": "ICO", "case11": "Case 11 (Fig. best learning curve for case 11)",
+                 "m2-4.0": "m2 = 4 kg (Fig. best learning curve after doubling the mass)"}
+
+
+def _write_atomically(out: Path, fill) -> Path:
+    """Build the report in a staging folder beside ``out`` and move it into place."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ReportInputError(f"--out: {out} exists and is not a directory")
+    try:
+        out.resolve().parent.mkdir(parents=True, exist_ok=True)
+        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.resolve().parent))
+    except OSError as e:
+        raise ReportInputError(f"--out: cannot write to {out} ({e.strerror or e})") from None
+    try:
+        fill(stage)
+        if out.exists():
+            shutil.rmtree(out)
+        os.replace(stage, out)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    return out / "index.html"
+
+
+def build_db_report(store, out: Path, actuators: list[str] | None = None) -> Path:
+    """The whole study report from a results database; returns the path of index.html."""
+    from . import claims as claims_mod
+    from .studies import list_studies
+
+    defs = list_studies()
+    order = {n: i for i, n in enumerate(defs)}
+    studies = sorted(store.studies(), key=lambda s: (order.get(s["study"], len(order)), s["study"]))
+    if actuators:
+        studies = [s for s in studies if s["actuator"] in actuators]
+    if not studies:
+        raise ReportInputError(f"--db: {store.path} holds no study or training yet (run `acrolearn study run` or "
+                               "`acrolearn train --db`)")
+
+    def fill(stage: Path):
+        figs = _Figures(stage, str(store.path))
+        body = []
+        acts = sorted({s["actuator"] for s in studies})
+        claim_list = claims_mod.load_claims()
+        toc = ["<ul>"]
+        for act in acts:
+            toc.append(f"<li><a href='#claims-{act}'>claims, {act} actuator</a></li>")
+            for s in studies:
+                if s["actuator"] == act:
+                    toc.append(f"<li><a href='#{_slug(s['study'] + '-' + act)}'>{html.escape(s['study'])} "
+                               f"({act})</a></li>")
+        toc.append("</ul>")
+        body.append("".join(toc))
+        for act in acts:
+            data: dict[str, ConfigData] = {}
+            study_labels: dict[str, list[str]] = {}
+            sections = []
+            for s in [s for s in studies if s["actuator"] == act]:
+                name = s["study"]
+                members = store.study_members(name, act)
+                rows = []
+                for label, cid in members:
+                    d = data.get(label) if data.get(label) is not None and data[label].config_id == cid else None
+                    d = d or db_config_data(store, label, cid, s["runs_planned"])
+                    rows.append(d)
+                    if name != "train":
+                        data[label] = d
+                study_labels[name] = [lab for lab, _ in members]
+                sec = [f"<h2 id='{_slug(name + '-' + act)}'>{html.escape(s['title'] or name)} — {act} actuator</h2>",
+                       f"<p>Study <code>{html.escape(name)}</code>, {s['runs_planned']} runs per configuration "
+                       "planned. Final LC30 = mean LC of a run's last 30 episodes; mean ± σ over runs.</p>",
+                       _config_table(rows, s["runs_planned"])]
+                groups = defs[name].groups if name in defs else {"all": tuple(lab for lab, _ in members)}
+                by = {d.label: d for d in rows}
+                for gname, labels in groups.items():
+                    curves = {lab: by[lab].lc for lab in labels if lab in by and by[lab].lc.size}
+                    if not curves:
+                        continue
+                    fig = plots.lc_bands(curves, f"{gname} ({act})")
+                    sec.append(figs.save(fig, f"{act}-{name}-{gname}-lc-bands",
+                                         f"{gname}: mean ± σ of LC30 over runs ({act} actuator)",
+                                         {"study": name, "actuator": act,
+                                          "configs": {lab: by[lab].config_id for lab in curves}}))
+                    if name == "episode-length":
+                        secs = {lab: by[lab].cfg.run.episode_seconds for lab in curves}
+                        fig = plots.lc_bands(curves, f"{gname} at equal learning time ({act})", x="time",
+                                             episode_seconds=secs)
+                        sec.append(figs.save(fig, f"{act}-{name}-{gname}-lc-bands-time",
+                                             f"{gname}: LC30 over learning time ({act} actuator)",
+                                             {"study": name, "actuator": act}))
+                for lab, paper_name in _PAPER_SINGLE.items():
+                    if lab in by and (name != "train") and not (lab == "ico" and name != studies_first(studies, act)):
+                        sec.extend(config_figures(figs, by[lab], f"{act}-{name}", f"{paper_name}, {act} actuator"))
+                if name == "train":
+                    for d in rows:
+                        sec.extend(config_figures(figs, d, f"{act}-train", f"{d.label}, {act} actuator"))
+                sec.append(_configs_details(rows))
+                sections.append("".join(sec))
+            claim_data = {lab: {"lc": d.lc, "grid_exits": d.exits} for lab, d in data.items() if d.lc.size}
+            results = claims_mod.evaluate(claim_list, claim_data, {k: v for k, v in study_labels.items()
+                                                                   if k != "train"})
+            body.append(f"<h2 id='claims-{act}'>Claims of the paper's simulation sections — {act} actuator</h2>"
+                        f"<p><b>Rule.</b> {html.escape(claims_mod.RULE)} The claims, their metrics and thresholds "
+                        "are the committed file <code>acrolearn/claims.toml</code>; no verdict is typed in.</p>"
+                        + _claims_table(results))
+            (stage / f"claims-{act}.json").write_text(json.dumps(
+                {**provenance(), "actuator": act, "source": str(store.path), "claims": results},
+                default=_json_default, indent=1))
+            body.extend(sections)
+        (stage / "index.html").write_text(_page("acrolearn report: the paper's simulation study", body,
+                                                str(store.path)))
+
+    return _write_atomically(out, fill)
+
+
+def studies_first(studies: list[dict], act: str) -> str:
+    """The study under which the shared ICO's own figures are drawn (the first one listed)."""
+    for s in studies:
+        if s["actuator"] == act and s["study"] != "train":
+            return s["study"]
+    return ""
+
+
+def _json_default(o):
+    if isinstance(o, (set, frozenset)):
+        return sorted(o)
+    if isinstance(o, np.generic):
+        return o.item()
+    return str(o)
+
+
+def build_run_report(run_dir: Path, out: Path) -> Path:
+    """The report of one ``acrolearn train --out`` folder."""
+    d = run_dir_data(Path(run_dir))
+
+    def fill(stage: Path):
+        figs = _Figures(stage, str(run_dir))
+        body = [f"<h2>{html.escape(d.label)} — {d.cfg.actuator.model} actuator</h2>", _config_table([d], None)]
+        body.extend(config_figures(figs, d, "run", f"{d.label}, {d.cfg.actuator.model} actuator"))
+        fig = plots.lc_bands({d.label: d.lc}, f"{d.label}: LC30 over runs")
+        body.append(figs.save(fig, "run-lc-bands", f"{d.label}: mean ± σ of LC30 over {len(d.run_ids)} runs",
+                              {"config": d.label, "config_toml": d.cfg.to_toml()}))
+        body.append(_configs_details([d]))
+        (stage / "index.html").write_text(_page(f"acrolearn report: {d.label}", body, str(run_dir)))
+
+    return _write_atomically(out, fill)

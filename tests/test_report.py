@@ -1,0 +1,124 @@
+"""The static HTML report: built from a small database and a training folder, rendered in
+headless Chromium (Debian's package, driven by Playwright) without console errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from acrolearn.claims import VERDICTS, load_claims
+from acrolearn.store import Store
+from acrolearn.studies import run_studies
+
+OV = {"run.episodes": 4, "run.episode_seconds": 8.0}
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+@pytest.fixture(scope="module")
+def report_dir(tmp_path_factory):
+    root = tmp_path_factory.mktemp("rep")
+    db = root / "r.duckdb"
+    with Store(db) as s:
+        run_studies(s, ["actions", "mass"], "paper", runs=2, overrides=OV, workers=1)
+    r = subprocess.run([sys.executable, "-m", "acrolearn", "report", "--db", str(db), "--out", str(root / "report")],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return root / "report"
+
+
+def test_report_has_every_figure_table_and_a_verdict_per_claim(report_dir):
+    page = (report_dir / "index.html").read_text()
+    imgs = re.findall(r'<img src="([^"]+)"', page)
+    assert len(imgs) >= 10
+    for src in imgs:
+        assert (report_dir / src).stat().st_size > 1000
+        assert (report_dir / src.replace(".png", ".svg")).is_file()
+    # the final LC30 table holds every configuration of both studies
+    for label in ("ico", "A1", "A2", "A3", "A-all", "m2-1.0", "m2-1.5", "m2-3.0", "m2-4.0"):
+        assert f"<b>{label}</b>" in page
+    claims = load_claims()
+    verdicts = re.findall(r"<td class='verdict v-[a-z-]+'>([a-z ]+)", page)
+    verdicts = [v.strip() for v in verdicts]
+    assert len(verdicts) == len(claims)
+    assert set(verdicts) <= set(VERDICTS)
+    data = json.loads((report_dir / "claims-paper.json").read_text())
+    assert data["git_commit"] and len(data["claims"]) == len(claims)
+    # the discretization study is not in this database: its claims have no data
+    by_id = {c["id"]: c for c in data["claims"]}
+    assert by_id["disc-case1112-identical"]["verdict"] == "no data"
+    assert by_id["act-A1"]["verdict"] != "no data"
+
+
+def test_figures_carry_provenance(report_dir):
+    from acrolearn.plots import read_png_metadata
+
+    png = next((report_dir / "figures").glob("*lc-bands.png"))
+    meta = read_png_metadata(png)
+    assert "git_commit" in meta["Description"] and "acrolearn_version" in meta["Description"]
+
+
+@pytest.mark.skipif(CHROMIUM is None and not os.environ.get("ACROLEARN_REQUIRE_BROWSER"),
+                    reason="Debian's chromium is not installed (apt-get install chromium)")
+def test_report_renders_in_headless_chromium(report_dir, tmp_path):
+    assert CHROMIUM, "chromium is required (ACROLEARN_REQUIRE_BROWSER is set)"
+    from playwright.sync_api import sync_playwright
+
+    shot = tmp_path / "shot.png"
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=[
+            "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+            "--disable-component-update", "--disable-sync"])
+        try:
+            page = browser.new_page(viewport={"width": 1280, "height": 1600})
+            errors = []
+            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto((report_dir / "index.html").as_uri(), wait_until="load")
+            page.evaluate("""() => Promise.all(Array.from(document.images).map(i => {
+                i.loading = 'eager';
+                return i.complete ? 1 : new Promise(r => { i.onload = r; i.onerror = r; }); }))""")
+            broken = page.evaluate(
+                "() => Array.from(document.images).filter(i => !(i.complete && i.naturalWidth > 0)).map(i => i.src)")
+            n_img = page.evaluate("() => document.images.length")
+            n_verdicts = page.evaluate("() => document.querySelectorAll('td.verdict').length")
+            page.screenshot(path=str(shot), full_page=True)
+        finally:
+            browser.close()
+    assert errors == []
+    assert n_img >= 10 and broken == []
+    assert n_verdicts == len(load_claims())
+    import matplotlib.image as mpimg
+
+    img = mpimg.imread(shot)
+    assert img.shape[0] > 2000 and img.shape[1] == 1280
+    # not blank: text, tables and figures give plenty of contrast
+    assert float(np.std(img[..., :3])) > 0.05
+
+
+def test_run_folder_report_and_bad_inputs(tmp_path):
+    run = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "acrolearn", "train", "--preset", "ico", "--runs", "2", "--episodes", "3",
+                        "--episode-seconds", "5", "--out", str(run), "--quiet", "--set", "run.record_episodes=[1, -1]"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "rep"
+    r = subprocess.run([sys.executable, "-m", "acrolearn", "report", "--run", str(run), "--out", str(out)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    page = (out / "index.html").read_text()
+    assert page.count("<img ") == 5 and "value function" in page
+    # bad inputs: one line, exit 2, nothing written
+    for args in (["--run", str(tmp_path)], ["--db", str(tmp_path / "none.duckdb")], []):
+        bad = tmp_path / "bad-out"
+        r = subprocess.run([sys.executable, "-m", "acrolearn", "report", *args, "--out", str(bad)],
+                           capture_output=True, text=True)
+        assert r.returncode == 2, (args, r.stderr)
+        assert len(r.stderr.strip().splitlines()) == 1
+        assert not bad.exists()

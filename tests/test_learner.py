@@ -167,3 +167,24 @@ def test_policy_iteration_on_a_grid_matches_value_iteration():
     v_ref, q_ref = brute_force(m, gamma)
     m.policy_iteration(gamma, "exact")
     np.testing.assert_allclose(m.v, v_ref, atol=1e-7)
+
+
+def test_low_rank_update_matches_a_dense_solve():
+    rng = np.random.default_rng(7)
+    m = grid_model(rng, 6, 5, n_actions=3)
+    gamma = 0.999
+    m.evaluate(gamma, "exact")  # factorises this policy (compiled path; SuperLU has no factors kept)
+    fact = m._fact
+    base = m.policy.copy()
+    for c in (0, 1, 2):
+        m.policy[:] = base
+        idx = rng.choice(m.n_states, c, replace=False)
+        m.policy[idx] = (m.policy[idx] + 1) % 3
+        m.evaluate(gamma, "exact")
+        if fact is not None:
+            assert m._fact is fact  # reused, not refactorised
+        np.testing.assert_allclose(m.v, dense_evaluation(m, gamma), rtol=1e-10, atol=1e-8)
+    # new counts invalidate the factors
+    m.merge(np.array([0]), np.array([0]), np.array([1]), np.array([-1.0]), 1, terminal=m.n_states - 1, restart=True)
+    m.evaluate(gamma, "exact")
+    np.testing.assert_allclose(m.v, dense_evaluation(m, gamma), rtol=1e-10, atol=1e-8)

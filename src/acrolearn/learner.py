@@ -330,7 +330,9 @@ def band_solve(ab, m, kl, ku, w, prow, rhs, col, row, e):
     """Solve the bordered system [[B, col], [row^T, e]] x = rhs (B the band block) into ``rhs``.
 
     B is factorised in place; the border state (the grid's terminal state, which every
-    edge cell can reach) is eliminated through its Schur complement.
+    edge cell can reach) is eliminated through its Schur complement.  On return ``col``
+    holds B^-1 col; with the returned Schur complement ``den`` that is what
+    :func:`bordered_subst` needs to solve further systems with the same matrix.
     """
     band_lu(ab, m, kl, ku, w, prow)
     x = rhs[:m]
@@ -344,6 +346,124 @@ def band_solve(ab, m, kl, ku, w, prow, rhs, col, row, e):
     for i in range(m):
         x[i] -= col[i] * xb
     rhs[m] = xb
+    return den
+
+
+@njit
+def bordered_subst(ab, m, kl, ku, w, z, row, den, x, y):
+    """Solve two more systems ``x``, ``y`` (length m + 1, in place) with the factors of :func:`band_solve`."""
+    band_subst(ab, m, kl, ku, w, x[:m], y[:m])
+    nx = x[m]
+    ny = y[m]
+    for i in range(m):
+        nx -= row[i] * x[i]
+        ny -= row[i] * y[i]
+    xb = nx / den
+    yb = ny / den
+    for i in range(m):
+        x[i] -= z[i] * xb
+        y[i] -= z[i] * yb
+    x[m] = xb
+    y[m] = yb
+
+
+@njit
+def _row_dot(succ, cnt, nk, nsa, sa, s, gamma, pos, x):
+    """Row s of I - gamma P for the pair ``sa``, times x (x in solver order)."""
+    n = nsa[sa]
+    if n == 0:
+        return x[pos[s]]
+    acc = 0.0
+    for j in range(nk[sa]):
+        acc += cnt[sa, j] * x[pos[succ[sa, j]]]
+    return x[pos[s]] - gamma * acc / n
+
+
+@njit
+def _dense_solve(C, y):
+    """Solve the small dense system C w = y in place (Gaussian elimination, partial pivoting)."""
+    c = y.shape[0]
+    for k in range(c):
+        p = k
+        for i in range(k + 1, c):
+            if abs(C[i, k]) > abs(C[p, k]):
+                p = i
+        if p != k:
+            for j in range(c):
+                t = C[k, j]
+                C[k, j] = C[p, j]
+                C[p, j] = t
+            t = y[k]
+            y[k] = y[p]
+            y[p] = t
+        for i in range(k + 1, c):
+            f = C[i, k] / C[k, k]
+            for j in range(k + 1, c):
+                C[i, j] -= f * C[k, j]
+            y[i] -= f * y[k]
+    for k in range(c - 1, -1, -1):
+        acc = y[k]
+        for j in range(k + 1, c):
+            acc -= C[k, j] * y[j]
+        y[k] = acc / C[k, k]
+
+
+@njit
+def update_solve(succ, cnt, nk, nsa, rsum, policy, policy0, changed, gamma, n_actions, pos,
+                 ab, m, kl, ku, w, z, row, den, X, C, out):
+    """Exact evaluation of ``policy`` from the factorisation of ``policy0``'s matrix.
+
+    The two matrices differ only in the rows of the ``changed`` states (c of them):
+    A = A0 + E D^T with E the unit columns of those states and D^T their row changes,
+    so by the Sherman-Morrison-Woodbury identity
+    A^-1 b = x0 - Z (I + D^T Z)^-1 D^T x0 with x0 = A0^-1 b and Z = A0^-1 E: c + 1 solves
+    with the stored factors and a c x c dense system instead of a new factorisation.
+    ``X`` is work space of at least c + 2 rows of m + 1, ``C`` of c x c.  The solution
+    (solver order) goes to ``out``; returns max |b - A x| (the caller checks it).
+    """
+    c = changed.shape[0]
+    nr = c + 1 + (c + 1) % 2
+    for r in range(nr):
+        X[r, :] = 0.0
+    for s in range(policy.shape[0]):
+        sa = s * n_actions + policy[s]
+        if nsa[sa] > 0:
+            X[0, pos[s]] = rsum[sa] / nsa[sa]
+    for t in range(c):
+        X[1 + t, pos[changed[t]]] = 1.0
+    for r in range(0, nr, 2):
+        bordered_subst(ab, m, kl, ku, w, z, row, den, X[r], X[r + 1])
+    x0 = X[0]
+    y = np.empty(c)
+    for t in range(c):
+        s = changed[t]
+        sa1 = s * n_actions + policy[s]
+        sa0 = s * n_actions + policy0[s]
+        y[t] = (_row_dot(succ, cnt, nk, nsa, sa1, s, gamma, pos, x0)
+                - _row_dot(succ, cnt, nk, nsa, sa0, s, gamma, pos, x0))
+        for u in range(c):
+            zu = X[1 + u]
+            C[t, u] = (_row_dot(succ, cnt, nk, nsa, sa1, s, gamma, pos, zu)
+                       - _row_dot(succ, cnt, nk, nsa, sa0, s, gamma, pos, zu))
+        C[t, t] += 1.0
+    _dense_solve(C[:c, :c], y)
+    for i in range(m + 1):
+        acc = x0[i]
+        for t in range(c):
+            acc -= X[1 + t, i] * y[t]
+        out[i] = acc
+    res = 0.0
+    for s in range(policy.shape[0]):
+        sa = s * n_actions + policy[s]
+        n = nsa[sa]
+        if n == 0:
+            res = max(res, abs(out[pos[s]]))
+            continue
+        acc = 0.0
+        for j in range(nk[sa]):
+            acc += cnt[sa, j] * out[pos[succ[sa, j]]]
+        res = max(res, abs(rsum[sa] - n * out[pos[s]] + gamma * acc) / n)
+    return res
 
 
 BAND_PAD = 8  # the stored upper bandwidth is a multiple of this (fixed-length, vectorised updates)
@@ -364,7 +484,10 @@ class TabularModel:
         if self.order.shape != (self.n_states,) or not np.array_equal(np.sort(self.order), np.arange(self.n_states)):
             raise ValueError("order must be a permutation of the states")
         self.border = int(np.argmax(self.order))
-        self._band = None
+        self._band = None  # band solver buffers
+        self._fact = None  # what the factors in self._band belong to
+        self._work = None
+        self._version = 0  # bumped whenever the counts change
         nsa = self.n_states * self.n_actions
         self.succ = np.full((nsa, slots), -1, dtype=np.int32)
         self.cnt = np.zeros((nsa, slots), dtype=np.int32)
@@ -378,6 +501,7 @@ class TabularModel:
     # -- learning ------------------------------------------------------------
     def merge(self, log_s, log_a, log_s2, log_r, n: int, terminal: int, restart: bool):
         """Fold an episode's transition log into the counts, widening rows as needed."""
+        self._version += 1
         i = 0
         while True:
             i = merge_log(self.succ, self.cnt, self.nk, self.nsa, self.rsum, log_s, log_a, log_s2, log_r,
@@ -418,7 +542,30 @@ class TabularModel:
         return 1
 
     def _evaluate_band(self, gamma: float) -> bool:
-        """Exact evaluation by the bordered band LU (compiled path); False if the band is too wide."""
+        """Exact evaluation by the bordered band LU (compiled path); False if the band is too wide.
+
+        The factors are kept; while the counts and gamma stay the same, a policy that
+        differs from the factorised one in a few states is evaluated from them by a
+        low-rank update (:func:`update_solve`), as the later rounds of a policy
+        iteration are.
+        """
+        f = self._fact
+        if f is not None and f["version"] == self._version and f["gamma"] == gamma:
+            changed = np.flatnonzero(self.policy != f["policy"])
+            if changed.size <= f["max_changed"]:
+                ab, prow, rhs, col, row = self._band
+                c = changed.size
+                if self._work is None or self._work[0].shape[0] < c + 2:
+                    self._work = (np.empty((f["max_changed"] + 2, self.n_states)),
+                                  np.empty((f["max_changed"], f["max_changed"])))
+                X, C = self._work
+                res = update_solve(self.succ, self.cnt, self.nk, self.nsa, self.rsum, self.policy, f["policy"],
+                                   changed, gamma, self.n_actions, self.order, ab, self.n_states - 1, f["kl"],
+                                   f["ku"], f["w"], col, row, f["den"], X, C, rhs)
+                if res <= 1e-9 * max(1.0, float(np.abs(rhs).max())):
+                    self.v[:] = rhs[self.order]
+                    return True
+        self._fact = None
         kl, ku = band_extent(self.succ, self.nk, self.nsa, self.policy, self.n_actions, self.order, self.border)
         ku = max(BAND_PAD, -(-ku // BAND_PAD) * BAND_PAD)
         if kl * ku > BAND_MAX:
@@ -430,8 +577,12 @@ class TabularModel:
         ab, prow, rhs, col, row = self._band
         e = band_fill(self.succ, self.cnt, self.nk, self.nsa, self.rsum, self.policy, gamma, self.n_actions,
                       self.order, self.border, kl, w, ab, rhs, col, row)
-        band_solve(ab, m, kl, ku, w, prow, rhs, col, row, e)
+        den = band_solve(ab, m, kl, ku, w, prow, rhs, col, row, e)
         self.v[:] = rhs[self.order]
+        # a low-rank update costs one pair of substitutions (4 m (kl + ku) flops) per two
+        # changed states, a new factorisation m kl ku flops (measured: break-even near 10)
+        self._fact = {"version": self._version, "gamma": gamma, "policy": self.policy.copy(), "kl": kl, "ku": ku,
+                      "w": w, "den": den, "max_changed": max(2, min(10, kl * ku // (2 * (kl + ku))))}
         return True
 
     def policy_iteration(self, gamma: float, method: str = "exact", tol: float = 1e-3, max_iter: int = 100) -> dict:

@@ -45,7 +45,7 @@ REC_FIELDS = ("t", "theta", "theta_d", "u", "energy", "reward")
 _U32 = 2.0**-32
 
 
-@njit
+@njit(error_model="numpy")
 def run_episodes(P, A, G, T, actions, policies, eps, states, raw, n_steps,
                  log_s, log_a, log_s2, log_r, rec_every, rec, stats):
     """One episode of ``n_steps`` control steps for each of B independent runs, in lockstep.
@@ -88,12 +88,8 @@ def run_episodes(P, A, G, T, actions, policies, eps, states, raw, n_steps,
     su = np.empty(B)
     cu = np.empty(B)
     ws = np.empty(B)
-    th_n = np.empty(B)
-    om_n = np.empty(B)
-    st_n = np.empty(B)
-    ct_n = np.empty(B)
-    su_n = np.empty(B)
-    cu_n = np.empty(B)
+    X = np.empty(7 * B)
+    Pt = (P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8])
     ae = np.empty(B)
     fast = np.zeros(B, dtype=np.bool_)
     s = np.empty(B, dtype=np.int64)
@@ -146,27 +142,31 @@ def run_episodes(P, A, G, T, actions, policies, eps, states, raw, n_steps,
                 ws[b] = 0.0
                 fast[b] = False
         # -- integrate the constant-speed steps together (results used if fast) -
+        # lane-major rows of one flat array and the plant parameters as a tuple: the
+        # loop over runs has no aliasing to rule out and vectorises across runs
         for b in range(B):
-            th_n[b] = th[b]
-            om_n[b] = om[b]
-            st_n[b] = st[b]
-            ct_n[b] = ct[b]
-            su_n[b] = su[b]
-            cu_n[b] = cu[b]
+            X[b] = th[b]
+            X[B + b] = om[b]
+            X[2 * B + b] = st[b]
+            X[3 * B + b] = ct[b]
+            X[4 * B + b] = su[b]
+            X[5 * B + b] = cu[b]
+            X[6 * B + b] = ws[b]
         for k in range(nsub):
             for b in range(B):
-                th_n[b], om_n[b], st_n[b], ct_n[b], su_n[b], cu_n[b] = rk4_step(
-                    th_n[b], om_n[b], st_n[b], ct_n[b], su_n[b], cu_n[b], ws[b], 0.0, h, P)
+                X[b], X[B + b], X[2 * B + b], X[3 * B + b], X[4 * B + b], X[5 * B + b] = rk4_step(
+                    X[b], X[B + b], X[2 * B + b], X[3 * B + b], X[4 * B + b], X[5 * B + b], X[6 * B + b], 0.0,
+                    h, Pt)
         # -- finish: other steps, state index, reward, log, statistics --------
         for b in range(B):
             u_old = u[b]
             if fast[b]:
-                th[b] = th_n[b]
-                om[b] = om_n[b]
-                st[b] = st_n[b]
-                ct[b] = ct_n[b]
-                su[b] = su_n[b]
-                cu[b] = cu_n[b]
+                th[b] = X[b]
+                om[b] = X[B + b]
+                st[b] = X[2 * B + b]
+                ct[b] = X[3 * B + b]
+                su[b] = X[4 * B + b]
+                cu[b] = X[5 * B + b]
                 if ws[b] == 0.0 or ae[b] <= vdt_hi:
                     u[b] = c[b]
                 else:

@@ -90,7 +90,7 @@ def elbow_torque(th, om, u, w, acc, P):
     )
 
 
-@njit
+@njit(inline="always")
 def rk4_stages(th, om, st, ct, su0, cu0, w0, a0, sum_, cum, wm, am, su1, cu1, w1, a1, h, P):
     """One classical RK4 step of length ``h`` for link 1 (Eq. AcrobotEoM, first line).
 
@@ -121,7 +121,7 @@ def rk4_stages(th, om, st, ct, su0, cu0, w0, a0, sum_, cum, wm, am, su1, cu1, w1
     return th + dth, om_new, st * cd + ct * sd, ct * cd - st * sd
 
 
-@njit
+@njit(inline="always")
 def rk4_step(th, om, st, ct, su0, cu0, w0, acc, h, P):
     """:func:`rk4_stages` for an elbow of constant acceleration, u(t) = u0 + w0 t + acc t^2/2.
 

@@ -84,8 +84,10 @@ METRICS: dict[str, tuple[int, int]] = {
     "final": (1, 1), "std": (1, 1), "best": (1, 1), "first": (1, 1),
     "at": (2, 2), "std_at": (2, 2), "mean_between": (3, 3), "share_below": (3, 3),
     "settle": (1, 2), "reach": (2, 2), "irregularity": (1, 1), "exits": (1, 1),
-    "top_k": (2, 2),
+    "top_k": (2, 2), "cmp": (3, 3),
 }
+# cmp(metric, controller, level): a metric of the controller comparison (acrolearn compare
+# smc), mean over its start phases; data["compare"]["metrics"]["<controller>@<level>"].
 _BUILTINS = {"abs": (1, 1), "min": (1, 64), "max": (1, 64)}
 
 _CMP = {
@@ -259,7 +261,7 @@ def _claims_from_dict(doc: dict, where: str, known_labels: set[str] | None) -> l
             chk = Check(ch["expr"].strip(), tol, tree)
             if known_labels is not None:
                 for node in ast.walk(tree):
-                    if isinstance(node, ast.Call) and node.func.id in METRICS and node.func.id != "top_k":
+                    if isinstance(node, ast.Call) and node.func.id in METRICS and node.func.id not in ("top_k", "cmp"):
                         lab = node.args[0].value
                         if lab not in known_labels:
                             raise ValueError(f"{where}: claim {cid}: unknown configuration {lab!r} in {chk.expr!r}")
@@ -386,6 +388,16 @@ class _Metrics:
         if g.size == 0:
             raise NoData(f"{x} (grid exits)")
         return float(g[:, -self.w:].mean())
+
+    def cmp(self, metric, controller, level):
+        d = self.data.get("compare")
+        key = f"{controller}@{float(level):g}"
+        if d is None or key not in d.get("metrics", {}):
+            raise NoData(f"comparison {key}")
+        v = d["metrics"][key].get(metric)
+        if v is None:
+            return UNDEFINED
+        return float(v)
 
     def top_k(self, study, k):
         labels = self.studies.get(study)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -516,6 +517,269 @@ def cmd_reproduce(args) -> int:
     return 0
 
 
+# ----------------------------------------------------------------------------- controllers
+def _check_target(cfg, what="--h-target"):
+    """An energy target the grid can hold: the speed at the bottom must stay inside it."""
+    if cfg.task.kind != "energy":
+        return
+    h = cfg.target_value
+    vmax = cfg.grid.thetad_max
+    if math.sqrt(2 * h) >= vmax:
+        a = cfg.energy_coefficient
+        raise ConfigError(f"{what}: H_d = {h / a:.3g} alpha needs theta_d = {math.sqrt(2 * h):.2f} rad/s at the "
+                          f"bottom, outside the grid's range +-{vmax:g} rad/s (allowed: H_d < {vmax**2 / 2 / a:.3g} alpha)")
+
+
+def cmd_simulate(args) -> int:
+    import numpy as np
+
+    from .artifacts import OutputError, finish_out, prepare_out, write_parquet
+    from .compare import load_gains, make_controller
+    from .controllers import TabularPolicy, metrics, orbit_period, simulate, target_trajectory
+
+    try:
+        ov = _overrides(args.set)
+        ov.update({"task.target": args.h_target, "task.target_unit": "alpha"})
+        if args.actuator:
+            ov["actuator.model"] = args.actuator
+        cfg = load_preset(args.preset, ov)
+        _check_target(cfg)
+        if args.seconds <= 0:
+            raise ConfigError(f"--seconds: must be > 0, got {args.seconds}")
+        if args.h0 < 0:
+            raise ConfigError(f"--h0: must be >= 0 (in units of alpha), got {args.h0}")
+        if args.controller == "learned":
+            if not args.policy:
+                raise ConfigError("--policy: the learned controller needs --policy MODEL.npz")
+            ctrl = TabularPolicy.from_file(args.policy, cfg)
+        else:
+            gains = load_gains(cfg.actuator.model)
+            ctrl = make_controller(args.controller, gains[args.controller])
+        stage = prepare_out(Path(args.out), overwrite=args.overwrite) if args.out else None
+    except (ConfigError, OutputError) as e:
+        return _err(str(e), 2)
+    a = cfg.energy_coefficient
+    rng = np.random.default_rng(args.seed)
+    tr = simulate(ctrl, cfg, args.seconds, h0=args.h0 * a, rng=rng)
+    m = metrics(tr, cfg.target_value, a, args.seconds / 2)
+    summary = {"controller": args.controller, "actuator": cfg.actuator.model, "h_target_over_alpha": args.h_target,
+               "h0_over_alpha": args.h0, "seconds": args.seconds, "seed": args.seed, **m}
+    if stage is not None:
+        from . import plots
+        from .artifacts import config_toml_with_provenance
+        from .provenance import provenance
+
+        try:
+            (stage / "config.toml").write_text(config_toml_with_provenance(cfg))
+            write_parquet(stage / "trajectory.parquet", tr, cfg)
+            meta = {"config_toml": cfg.to_toml(), "controller": args.controller}
+            plots.save_figure(plots.controller_energy({args.controller: tr}, cfg.target_value, a,
+                                                      title=f"{args.controller}: H_d = {args.h_target} α"),
+                              stage / "energy", meta)
+            T = orbit_period(cfg.target_value, a)
+            orbit = target_trajectory(np.linspace(0, T, 400), cfg.target_value, a)
+            plots.save_figure(plots.phase_portrait({args.controller: tr}, orbit, last_seconds=min(50, args.seconds)),
+                              stage / "phase", meta)
+            (stage / "metrics.json").write_text(json.dumps({**provenance(), **summary}, indent=2) + "\n")
+            finish_out(stage, Path(args.out))
+        except OSError as e:
+            _cleanup(stage)
+            return _err(f"writing {args.out} failed: {e.strerror or e}; nothing written", 1)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(", ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}" for k, v in summary.items()))
+    return 0
+
+
+def cmd_tune(args) -> int:
+    from .compare import tune
+
+    try:
+        res = tune(args.controller, args.actuator, workers=args.workers)
+    except ConfigError as e:
+        return _err(str(e), 2)
+    if args.json:
+        print(json.dumps(res))
+        return 0
+    print(f"[{args.controller}.{args.actuator}]  # acrolearn tune --controller {args.controller} "
+          f"--actuator {args.actuator}")
+    for k, v in res["best"].items():
+        print(f"{k} = {v}")
+    print(f"score = {res['best_score']:.4f}\nworst = {res['table'][0]['worst']:.4f}")
+    return 0
+
+
+def compare_cli(args) -> tuple[int, dict | None]:
+    """`compare smc` (also the body of `reproduce smc`)."""
+    import numpy as np
+
+    from .compare import figures, metrics_table, run_comparison, train_policies
+    from .store import StoreInputError, StoreRuntimeError
+
+    acts = ["paper", "physical"] if args.actuator == "both" else [args.actuator]
+    if args.runs < 1 or args.starts < 1 or args.seconds <= 0:
+        return _err("--runs, --starts: must be >= 1; --seconds: must be > 0", 2), None
+    stage = None
+    if args.out:
+        from .artifacts import OutputError, prepare_out
+
+        try:
+            stage = prepare_out(Path(args.out), overwrite=args.overwrite)
+        except OutputError as e:
+            return _err(str(e), 2), None
+    store = None
+    if args.db:
+        from .store import Store
+
+        try:
+            store = Store(args.db)
+        except StoreInputError as e:
+            _cleanup(stage)
+            return _err(str(e), 2), None
+        except StoreRuntimeError as e:
+            _cleanup(stage)
+            return _err(str(e), 1), None
+    ov = {}
+    if args.episodes:
+        ov["run.episodes"] = args.episodes
+    if args.episode_seconds:
+        ov["run.episode_seconds"] = args.episode_seconds
+    out = {}
+    try:
+        for act in acts:
+            t0 = time.perf_counter()
+            pols = train_policies(act, runs=args.runs, overrides=ov, workers=args.workers)
+            res = run_comparison(act, pols, starts=args.starts, seconds=args.seconds, workers=args.workers)
+            res["train_final_lc30"] = {f"{lev:g}": [float(np.mean(p[2][-30:])) for p in ps] for lev, ps in pols.items()}
+            res["wall_seconds"] = time.perf_counter() - t0
+            if stage is not None:
+                res["figures"] = figures(res, stage)
+            if store is not None:
+                store.write_comparison(res)
+            out[act] = res
+    except StoreRuntimeError as e:
+        _cleanup(stage)
+        return _err(str(e), 1), None
+    except KeyboardInterrupt:
+        _cleanup(stage)
+        return _err("interrupted; nothing written", 130), None
+    finally:
+        if store is not None:
+            store.close()
+    from .provenance import provenance
+
+    summary = {**provenance(), "actuators": acts,
+               **{act: {"gains": r["gains"], "train_final_lc30": r["train_final_lc30"], "metrics": r["metrics"],
+                        "wall_seconds": r["wall_seconds"]} for act, r in out.items()}}
+    if stage is not None:
+        from .artifacts import finish_out
+
+        try:
+            (stage / "metrics.json").write_text(json.dumps(summary, indent=1) + "\n")
+            finish_out(stage, Path(args.out))
+        except OSError as e:
+            _cleanup(stage)
+            return _err(f"writing {args.out} failed: {e.strerror or e}; nothing written", 1), None
+    return 0, {"summary": summary, "results": out, "tables": {a: metrics_table(r) for a, r in out.items()}}
+
+
+def cmd_compare(args) -> int:
+    code, res = compare_cli(args)
+    if code:
+        return code
+    if args.json:
+        print(json.dumps({a: t for a, t in res["tables"].items()}))
+        return 0
+    _print_compare(res["tables"])
+    return 0
+
+
+def _print_compare(tables):
+    from rich.console import Console
+    from rich.table import Table
+
+    for act, rows in tables.items():
+        t = Table(title=f"controller comparison ({act} actuator; mean over start phases)")
+        for c in ("H_d/α", "controller", "RMS (h-H_d)/α", "max dev", "settled", "settling [s]", "travel [°/s]",
+                  "rotations", "|P| [W]"):
+            t.add_column(c, justify="right")
+        for r in rows:
+            st = "—" if r["settling_s"] is None else f"{r['settling_s']:.0f}"
+            t.add_row(f"{r['level']:.2f}", r["controller"], f"{r['rms']:.3f}±{r['rms_std']:.3f}",
+                      f"{r['max_dev']:.3f}", f"{r['settled_share']:.0%}", st, f"{r['travel_deg_s']:.0f}",
+                      f"{r['rotations']:.1f}", f"{r['abs_power_w']:.2f}")
+        Console().print(t)
+
+
+def _compare_args(sp):
+    sp.add_argument("--actuator", choices=["paper", "physical", "both"], default="paper")
+    sp.add_argument("--runs", type=int, default=3, help="learned policies per level (trained from zero energy)")
+    sp.add_argument("--episodes", type=int, help="training episodes (default: the ICO's 300)")
+    sp.add_argument("--episode-seconds", type=float, help="training episode length (default 1000 s)")
+    sp.add_argument("--starts", type=int, default=5, help="evaluation start phases (seeds 0..N-1)")
+    sp.add_argument("--seconds", type=float, default=300.0, help="length of each evaluation run [s]")
+    sp.add_argument("--out", help="folder for figures and metrics.json")
+    sp.add_argument("--overwrite", action="store_true")
+    sp.add_argument("--db", help="also record the comparison in this results database")
+    sp.add_argument("--workers", type=int)
+    sp.add_argument("--json", action="store_true")
+
+
+def cmd_reproduce_rotation(args) -> int:
+    from .artifacts import OutputError, finish_out, prepare_out
+    from .provenance import provenance
+    from .rotation import figures, run_rotation, summary
+
+    if args.runs < 1:
+        return _err(f"--runs: must be >= 1, got {args.runs}", 2)
+    try:
+        stage = prepare_out(Path(args.out), overwrite=args.overwrite) if args.out else None
+        ov = _overrides(args.set)
+    except (OutputError, ConfigError) as e:
+        return _err(str(e), 2)
+    store = None
+    if args.db:
+        from .store import Store, StoreInputError, StoreRuntimeError
+
+        try:
+            store = Store(args.db)
+        except StoreInputError as e:
+            _cleanup(stage)
+            return _err(str(e), 2)
+        except StoreRuntimeError as e:
+            _cleanup(stage)
+            return _err(str(e), 1)
+    try:
+        res = run_rotation(args.runs, args.actuator, ov, args.workers)
+    except ConfigError as e:
+        _cleanup(stage)
+        return _err(str(e), 2)
+    s = {**provenance(), "actuator": args.actuator, **summary(res)}
+    try:
+        if store is not None:
+            with store:
+                cfg = res["config"]
+                store.register_study("rotation", cfg.actuator.model, "Rotation control (simulation)", cfg.run.runs,
+                                     [(cfg.name, cfg)])
+                for r in res["results"]:
+                    store.write_run(cfg, r, replace=True)
+        if stage is not None:
+            s["figures"] = figures(res, stage)
+            (stage / "summary.json").write_text(json.dumps(s, indent=1) + "\n")
+            finish_out(stage, Path(args.out))
+    except Exception as e:  # disk full, database locked
+        _cleanup(stage)
+        return _err(f"writing results failed: {str(e).splitlines()[0]}", 1)
+    if args.json:
+        print(json.dumps(s))
+    else:
+        print(f"rotation ({args.actuator}): sustained rotation in {s['sustained_runs']}/{s['runs']} runs; "
+              f"mean |theta_d| over the last 100 s = {s['mean_abs_thetad']:.2f} ± {s['mean_abs_thetad_std']:.2f} "
+              f"rad/s (target {s['target_rad_s']:.2f})")
+    return 0
+
+
 # ----------------------------------------------------------------------------- main
 def make_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="acrolearn", description="Learning-based energy control of an Acrobot (Dostal et al.)")
@@ -567,6 +831,34 @@ def make_parser() -> argparse.ArgumentParser:
     se.add_argument("--overwrite", action="store_true")
     se.set_defaults(func=cmd_study_export)
 
+    sm = sub.add_parser("simulate", help="run one controller in closed loop and record the trajectory")
+    sm.add_argument("--controller", required=True, choices=["learned", "smc", "pumping"])
+    sm.add_argument("--policy", help="MODEL.npz of a training (for --controller learned)")
+    sm.add_argument("--preset", default="ico")
+    sm.add_argument("--actuator", choices=["paper", "physical"])
+    sm.add_argument("--h-target", type=float, default=1.3, help="H_d in units of alpha (default 1.3)")
+    sm.add_argument("--h0", type=float, default=0.02, help="start energy in units of alpha")
+    sm.add_argument("--seconds", type=float, default=300.0)
+    sm.add_argument("--seed", type=int, default=0, help="start phase seed")
+    sm.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE")
+    sm.add_argument("--out", help="folder: trajectory.parquet, energy/phase figures, metrics.json")
+    sm.add_argument("--overwrite", action="store_true")
+    sm.add_argument("--json", action="store_true")
+    sm.set_defaults(func=cmd_simulate)
+
+    tu = sub.add_parser("tune", help="grid-search the gains of a classical controller (presets/controllers.toml)")
+    tu.add_argument("--controller", required=True, choices=["smc", "pumping"])
+    tu.add_argument("--actuator", choices=["paper", "physical"], default="paper")
+    tu.add_argument("--workers", type=int)
+    tu.add_argument("--json", action="store_true")
+    tu.set_defaults(func=cmd_tune)
+
+    cp = sub.add_parser("compare", help="compare controllers")
+    csub = cp.add_subparsers(dest="what", parser_class=_Parser)
+    cs = csub.add_parser("smc", help="the paper's comparison: learned vs sliding mode vs energy pumping")
+    _compare_args(cs)
+    cs.set_defaults(func=cmd_compare)
+
     rp = sub.add_parser("report", help="write a static HTML report (figures, tables, claims)")
     rp.add_argument("--db", help="results database")
     rp.add_argument("--run", help="one `acrolearn train --out` folder")
@@ -580,6 +872,19 @@ def make_parser() -> argparse.ArgumentParser:
     _study_run_args(rs)
     rs.add_argument("--out", default="report", help="report folder (default: report/)")
     rs.set_defaults(func=cmd_reproduce)
+    rsm = rsub.add_parser("smc", help="the sliding-mode comparison, whole (both actuators), into --db and --out")
+    _compare_args(rsm)
+    rsm.set_defaults(func=cmd_compare, actuator="both")
+    rro = rsub.add_parser("rotation", help="train rotation control and evaluate it")
+    rro.add_argument("--runs", type=int, default=10)
+    rro.add_argument("--actuator", choices=["paper", "physical"], default="paper")
+    rro.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE")
+    rro.add_argument("--out", help="folder for figures and summary.json")
+    rro.add_argument("--overwrite", action="store_true")
+    rro.add_argument("--db")
+    rro.add_argument("--workers", type=int)
+    rro.add_argument("--json", action="store_true")
+    rro.set_defaults(func=cmd_reproduce_rotation)
     return p
 
 

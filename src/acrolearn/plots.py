@@ -332,3 +332,56 @@ def read_png_metadata(path) -> dict[str, str]:
         elif ctype == b"IEND":
             break
     return out
+
+
+# ----------------------------------------------------------------------------- controllers
+def controller_energy(trajs: Mapping[str, Mapping[str, np.ndarray]], target: float, alpha: float,
+                      title: str = "Energy of the first pendulum") -> Figure:
+    """h(t) / alpha of several controllers on one plot, with H_d (Fig. CompareEnergy).
+
+    trajs: label -> trajectory with arrays "t" [s] and "energy" (h [rad^2/s^2]).
+    """
+    fig, ax = _new_figure()
+    for label, tr in trajs.items():
+        ax.plot(tr["t"], np.asarray(tr["energy"]) / alpha, lw=0.8, label=label)
+    ax.axhline(target / alpha, **_TARGET_STYLE, label=f"$H_d$ = {target / alpha:.2f} α")
+    ax.set_xlabel("time t [s]")
+    ax.set_ylabel("energy h / α [-]")
+    ax.set_title(title)
+    ax.set_ylim(bottom=0)
+    ax.legend(loc="best", fontsize="small")
+    return fig
+
+
+def phase_portrait(trajs: Mapping[str, Mapping[str, np.ndarray]], orbit: tuple[np.ndarray, np.ndarray] | None = None,
+                   title: str = "Phase portrait", last_seconds: float | None = None) -> Figure:
+    """theta_d over theta (wrapped to (-180, 180] deg) of several controllers, with the
+    target orbit of Eq. (energytrajectory) dashed red (Fig. CompareStatespace).
+
+    trajs: label -> trajectory with "t", "theta" [rad], "theta_d" [rad/s]; last_seconds: draw
+    only the end of each run.
+    """
+    fig, ax = _new_figure()
+    for label, tr in trajs.items():
+        t = np.asarray(tr["t"])
+        m = t >= (t[-1] - last_seconds) if last_seconds else np.ones_like(t, dtype=bool)
+        th = (np.degrees(np.asarray(tr["theta"])[m]) + 180.0) % 360.0 - 180.0
+        om = np.asarray(tr["theta_d"])[m]
+        # break the line where theta wraps
+        jump = np.abs(np.diff(th)) > 180
+        th = np.insert(th, np.nonzero(jump)[0] + 1, np.nan)
+        om = np.insert(om, np.nonzero(jump)[0] + 1, np.nan)
+        ax.plot(th, om, lw=0.6, label=label)
+    if orbit is not None:
+        oth = (np.degrees(np.asarray(orbit[0])) + 180.0) % 360.0 - 180.0
+        oom = np.asarray(orbit[1])
+        jump = np.abs(np.diff(oth)) > 180
+        oth = np.insert(oth, np.nonzero(jump)[0] + 1, np.nan)
+        oom = np.insert(oom, np.nonzero(jump)[0] + 1, np.nan)
+        ax.plot(oth, oom, color="tab:red", ls="--", lw=1.2, label="target orbit")
+    ax.set_xlabel("θ [deg]")
+    ax.set_ylabel("θ̇ [rad/s]")
+    ax.set_xlim(-180, 180)
+    ax.set_title(title)
+    ax.legend(loc="best", fontsize="small")
+    return fig

@@ -44,10 +44,11 @@ TIMING_COLUMNS = {
              "finished_at", "backend"),
     "episodes": ("pi_seconds", "episode_seconds_wall"),
     "studies": ("created_at",),
+    "comparisons": ("created_at",),
     "configurations": ("created_at",),
 }
 TABLES = ("meta", "configurations", "studies", "study_configs", "runs", "episodes", "trajectories",
-          "value_functions")
+          "value_functions", "comparisons", "comparison_trajectories")
 
 
 class StoreInputError(ValueError):
@@ -89,6 +90,15 @@ _SCHEMA = [
     """CREATE TABLE IF NOT EXISTS value_functions (
         config_id VARCHAR, run INTEGER, state INTEGER, i_theta INTEGER, i_thetad INTEGER,
         v DOUBLE, policy INTEGER)""",
+    """CREATE TABLE IF NOT EXISTS comparisons (
+        actuator VARCHAR, controller VARCHAR, level DOUBLE, h0_over_alpha DOUBLE, start_seed INTEGER,
+        policy_run INTEGER, rms DOUBLE, max_dev DOUBLE, mean_h_over_alpha DOUBLE, settling_s DOUBLE,
+        travel_deg_s DOUBLE, rotations INTEGER, power_w DOUBLE, abs_power_w DOUBLE, reward_per_step DOUBLE,
+        seconds DOUBLE, gains_json VARCHAR, acrolearn_version VARCHAR, git_commit VARCHAR,
+        created_at TIMESTAMP DEFAULT current_timestamp)""",
+    """CREATE TABLE IF NOT EXISTS comparison_trajectories (
+        actuator VARCHAR, controller VARCHAR, level DOUBLE, sample INTEGER, t DOUBLE, theta DOUBLE,
+        theta_d DOUBLE, u DOUBLE, energy DOUBLE, command DOUBLE, torque DOUBLE, power DOUBLE)""",
 ]
 
 
@@ -323,6 +333,68 @@ class Store:
             self._rollback()
             raise _classify(e, self.path) from None
         return cid
+
+    def write_comparison(self, result: dict):
+        """Replace the controller comparison of one actuator model (one transaction)."""
+        import pyarrow as pa
+
+        act = result["actuator"]
+        prov = provenance()
+        rows = result["rows"]
+        cols = ("controller", "level", "h0_over_alpha", "start_seed", "policy_run", "rms", "max_dev",
+                "mean_h_over_alpha", "settling_s", "travel_deg_s", "rotations", "power_w", "abs_power_w",
+                "reward_per_step")
+        table = pa.table({"actuator": [act] * len(rows), **{c: [r[c] for r in rows] for c in cols},
+                          "seconds": [float(result["seconds"])] * len(rows),
+                          "gains_json": [json.dumps(result["gains"], sort_keys=True)] * len(rows),
+                          "acrolearn_version": [prov["acrolearn_version"]] * len(rows),
+                          "git_commit": [prov["git_commit"]] * len(rows)})
+        parts = []
+        for (ctrl, lev), tr in sorted(result["trajectories"].items()):
+            n = len(tr["t"])
+            parts.append(pa.table({"actuator": [act] * n, "controller": [ctrl] * n, "level": np.full(n, float(lev)),
+                                   "sample": np.arange(n, dtype=np.int32),
+                                   **{k: np.asarray(tr[k], dtype=float) for k in
+                                      ("t", "theta", "theta_d", "u", "energy", "command", "torque", "power")}}))
+        con = self.con
+        try:
+            con.execute("BEGIN TRANSACTION")
+            con.execute("DELETE FROM comparisons WHERE actuator = ?", [act])
+            con.execute("DELETE FROM comparison_trajectories WHERE actuator = ?", [act])
+            con.register("_cmp", table)
+            con.execute("INSERT INTO comparisons BY NAME SELECT * FROM _cmp")
+            con.unregister("_cmp")
+            if parts:
+                con.register("_ctr", pa.concat_tables(parts))
+                con.execute("INSERT INTO comparison_trajectories BY NAME SELECT * FROM _ctr")
+                con.unregister("_ctr")
+            con.execute("COMMIT")
+        except Exception as e:
+            self._rollback()
+            raise _classify(e, self.path) from None
+
+    def comparison(self, actuator: str) -> dict | None:
+        """The stored comparison of one actuator in the shape of compare.run_comparison's result."""
+        cur = self.con.execute("SELECT * FROM comparisons WHERE actuator = ? ORDER BY level, controller, start_seed, "
+                               "policy_run", [actuator])
+        names = [d[0] for d in cur.description]
+        rows = [dict(zip(names, r)) for r in cur.fetchall()]
+        if not rows:
+            return None
+        res = self.con.execute("SELECT controller, level, t, theta, theta_d, u, energy, command, torque, power FROM "
+                               "comparison_trajectories WHERE actuator = ? ORDER BY controller, level, sample",
+                               [actuator]).fetchnumpy()
+        trajs = {}
+        if len(res["t"]):
+            keys = list(zip(res["controller"], res["level"]))
+            for key in dict.fromkeys(keys):
+                m = (res["controller"] == key[0]) & (res["level"] == key[1])
+                trajs[(str(key[0]), float(key[1]))] = {k: np.asarray(res[k][m], dtype=float) for k in
+                                                       ("t", "theta", "theta_d", "u", "energy", "command",
+                                                        "torque", "power")}
+        return {"actuator": actuator, "rows": rows, "gains": json.loads(rows[0]["gains_json"]),
+                "seconds": rows[0]["seconds"], "trajectories": trajs,
+                "levels": sorted({r["level"] for r in rows if r["controller"] != "smc-from-0.25"})}
 
     # ---- reading ---------------------------------------------------------------------
     def config(self, cid: str) -> Config:

@@ -141,11 +141,13 @@ def _set_pdeathsig():  # pragma: no cover - Linux only, in the child
         pass
 
 
-def _worker_init(queue):  # pragma: no cover - runs in the child
+def _worker_init(queue, parent_pid=None):  # pragma: no cover - runs in the child
     global _QUEUE
     _QUEUE = queue
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
     _set_pdeathsig()
+    if parent_pid is not None and os.getppid() != parent_pid:  # the parent died before prctl
+        os._exit(1)
 
 
 def _run_task(cfg_toml: str, cid: str, runs: list[int]):
@@ -215,7 +217,7 @@ def _execute_local(p: Plan, workers: int, commit, progress):
     q = ctx.Queue() if progress is not None else None
     labels = {t.config_id: t.label for t in p.tasks}
     ex = ProcessPoolExecutor(max_workers=min(workers, len(p.tasks)), mp_context=ctx,
-                             initializer=_worker_init, initargs=(q,))
+                             initializer=_worker_init, initargs=(q, os.getpid()))
     try:
         pending = {ex.submit(_run_task, t.cfg.to_toml(), t.config_id, t.runs) for t in p.tasks}
         while pending:

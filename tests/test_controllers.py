@@ -1,0 +1,163 @@
+"""Controllers in one loop: the target orbit, the SMC, the pumping law, the learned policy,
+the comparison and rotation commands (short runs)."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from scipy.special import ellipk
+
+from acrolearn.closedloop import Plant
+from acrolearn.compare import load_gains
+from acrolearn.config import ConfigError, load_preset
+from acrolearn.controllers import (EnergyPumping, SlidingMode, Switch, TabularPolicy, metrics, orbit_period,
+                                   orbit_time, simulate, target_trajectory)
+
+ALPHA = 9.81 / 4.0
+
+
+def cli(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "acrolearn", *args], capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.mark.parametrize("level", [0.25, 0.75, 1.0, 1.2, 1.9])
+def test_target_orbit_keeps_its_energy_and_period(level):
+    H = level * ALPHA
+    T = orbit_period(H, ALPHA)
+    k2 = H / (2 * ALPHA)
+    assert T == pytest.approx(4 * ellipk(k2) / math.sqrt(ALPHA), rel=1e-14)
+    t = np.linspace(0, 10 * T, 20001)
+    th, om = target_trajectory(t, H, ALPHA)
+    h = 0.5 * om**2 + 2 * ALPHA * np.sin(th / 2) ** 2
+    assert np.max(np.abs(h - H)) < 1e-9
+    # periodic with exactly that period, and not with a shorter one
+    th2, om2 = target_trajectory(t + T, H, ALPHA)
+    assert np.max(np.abs(th2 - th)) < 1e-9 and np.max(np.abs(om2 - om)) < 1e-9
+    th3, _ = target_trajectory(t[:2000] + T / 2, H, ALPHA)
+    assert np.max(np.abs(th3 + th[:2000])) < 1e-9  # half a period later: the mirror image
+
+
+def test_rotating_branch_above_the_separatrix():
+    H = 3.0 * ALPHA
+    T = orbit_period(H, ALPHA)
+    t = np.linspace(0, 10 * T, 5001)
+    th, om = target_trajectory(t, H, ALPHA)
+    h = 0.5 * om**2 + 2 * ALPHA * np.sin(th / 2) ** 2
+    assert np.max(np.abs(h - H)) < 1e-9
+    assert th[-1] - th[0] == pytest.approx(10 * 2 * math.pi, rel=1e-9)  # one revolution per period
+    assert np.all(om > 0)
+
+
+@pytest.mark.parametrize("tq", [0.1, 0.3, 0.6, 0.9])
+def test_orbit_time_finds_the_phase(tq):
+    H = 1.0 * ALPHA
+    T = orbit_period(H, ALPHA)
+    th, om = target_trajectory(tq * T, H, ALPHA)
+    t0 = orbit_time(float(th), float(om), H, ALPHA)
+    th1, om1 = target_trajectory(t0, H, ALPHA)
+    assert float(th1) == pytest.approx(float(th), abs=1e-9) and float(om1) == pytest.approx(float(om), abs=1e-9)
+
+
+@pytest.mark.parametrize("actuator", ["paper", "physical"])
+def test_tuned_smc_holds_the_level_from_close_by(actuator):
+    cfg = load_preset("ico", {"task.target": 1.0, "actuator.model": actuator})
+    g = load_gains(actuator)["smc"]
+    tr = simulate(SlidingMode(**g), cfg, 80.0, h0=0.7 * ALPHA, rng=np.random.default_rng(0))
+    m = metrics(tr, cfg.target_value, ALPHA, 40.0)
+    assert m["rms"] < 0.15 and m["rotations"] == 0
+
+
+def test_tuned_pumping_swings_up_from_near_zero():
+    cfg = load_preset("ico", {"task.target": 1.0})
+    tr = simulate(EnergyPumping(**load_gains("paper")["pumping"]), cfg, 150.0, h0=0.02 * ALPHA,
+                  rng=np.random.default_rng(0))
+    m = metrics(tr, cfg.target_value, ALPHA, 100.0)
+    assert m["rms"] < 0.2 and m["mean_h_over_alpha"] == pytest.approx(1.0, abs=0.15)
+    # and an untuned phase does not: the tuning matters
+    bad = simulate(EnergyPumping(phase=0.0, band=0.05), cfg, 150.0, h0=0.02 * ALPHA, rng=np.random.default_rng(0))
+    assert metrics(bad, cfg.target_value, ALPHA, 100.0)["rms"] > 2 * m["rms"]
+
+
+def test_switch_hands_over_and_simulate_records_everything():
+    cfg = load_preset("ico", {"task.target": 1.0})
+    g = load_gains("paper")
+    sw = Switch(EnergyPumping(**g["pumping"]), SlidingMode(**g["smc"]), band=0.1)
+    tr = simulate(sw, cfg, 120.0, h0=0.02 * ALPHA, rng=np.random.default_rng(1))
+    assert sw.active is sw.second
+    for k in ("t", "theta", "theta_d", "u", "u_d", "energy", "command", "torque", "power"):
+        assert tr[k].shape == (12001,) and np.all(np.isfinite(tr[k]))
+    assert np.all((tr["u"] >= math.pi / 2 - 1e-12) & (tr["u"] <= 1.5 * math.pi + 1e-12))
+
+
+def test_metrics_on_a_constructed_trajectory():
+    t = np.arange(0, 100.01, 0.01)
+    h = np.where(t < 30, 0.5, 1.0) * ALPHA
+    tr = {"t": t, "energy": h, "theta": np.where(t < 50, 0.0, 0.5 * t), "u": np.zeros_like(t),
+          "power": np.ones_like(t)}
+    m = metrics(tr, ALPHA, ALPHA, 50.0)
+    assert m["rms"] == 0.0 and m["settling_s"] == pytest.approx(30.0, abs=2.0)
+    assert m["rotations"] == pytest.approx((0.5 * 100 - 25 + math.pi) // (2 * math.pi) + 1, abs=1)
+    assert m["power_w"] == 1.0
+
+
+def test_learned_policy_checks_its_grid(tmp_path):
+    r = cli("train", "--preset", "ico", "--runs", "1", "--episodes", "2", "--episode-seconds", "5", "--out",
+            str(tmp_path / "t"), "--quiet")
+    assert r.returncode == 0, r.stderr
+    model = tmp_path / "t" / "models" / "run-000.npz"
+    ctrl = TabularPolicy.from_file(model, load_preset("ico"))
+    tr = simulate(ctrl, load_preset("ico"), 5.0, h0=0.02 * ALPHA, rng=np.random.default_rng(0))
+    assert len(tr["t"]) == 501
+    with pytest.raises(ConfigError, match="was learned with"):
+        TabularPolicy.from_file(model, load_preset("case12"))
+    # CLI: a policy from another grid, an H_d above the grid's range, an unknown controller
+    for args, field in ((["--controller", "learned", "--policy", str(model), "--preset", "case12"], "policy"),
+                        (["--controller", "smc", "--h-target", "6"], "--h-target"),
+                        (["--controller", "lqr"], "--controller"),
+                        (["--controller", "learned"], "--policy")):
+        r = cli("simulate", *args, "--seconds", "2")
+        assert r.returncode == 2, (args, r.stderr)
+        assert len(r.stderr.strip().splitlines()) == 1 and field in r.stderr
+    r = cli("simulate", "--controller", "learned", "--policy", str(model), "--seconds", "3", "--json",
+            "--out", str(tmp_path / "sim"))
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "sim" / "energy.png").is_file() and (tmp_path / "sim" / "trajectory.parquet").is_file()
+    assert json.loads(r.stdout)["controller"] == "learned"
+
+
+def test_compare_smc_end_to_end_into_the_database(tmp_path):
+    db = tmp_path / "c.duckdb"
+    r = cli("compare", "smc", "--runs", "1", "--episodes", "3", "--episode-seconds", "20", "--starts", "1",
+            "--seconds", "30", "--db", str(db), "--out", str(tmp_path / "cmp"), "--json", "--workers", "1")
+    assert r.returncode == 0, r.stderr
+    table = json.loads(r.stdout)["paper"]
+    ctrls = {(row["controller"], row["level"]) for row in table}
+    assert {("learned", 0.75), ("smc", 1.2), ("pumping", 1.0), ("smc-from-0.25", 0.75)} <= ctrls
+    assert (tmp_path / "cmp" / "paper-phase-Hd120.png").is_file()
+    from acrolearn.store import Store
+
+    with Store(db, read_only=True) as s:
+        res = s.comparison("paper")
+    assert len(res["rows"]) == 3 * 3 + 1 and ("smc", 1.0) in res["trajectories"]
+
+
+def test_reproduce_rotation_sustains_rotation(tmp_path):
+    r = cli("reproduce", "rotation", "--runs", "2", "--json", "--out", str(tmp_path / "rot"))
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["sustained_runs"] >= 1
+    assert s["mean_abs_thetad"] == pytest.approx(s["target_rad_s"], rel=0.3)
+    assert (tmp_path / "rot" / "rotation-phase-last-episode.png").is_file()
+
+
+def test_plant_start_on_an_energy_level():
+    cfg = load_preset("ico")
+    p = Plant(cfg)
+    for ph in (0.0, 1.0, 2.5, 4.0):
+        p.reset_to_energy(0.8 * ALPHA, phase=ph)
+        assert p.energy == pytest.approx(0.8 * ALPHA, rel=1e-12)

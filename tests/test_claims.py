@@ -23,9 +23,14 @@ def _claim(cid, *exprs):
 
 def _all_data():
     labels = list(list_presets())
-    return {k: {"lc": _lc(-1.0 - 0.2 * i, n=EPISODES.get(k, 300), sig=0.3, seed=i),
-                "grid_exits": np.full((4, EPISODES.get(k, 300)), 0.1 * i)}
-            for i, k in enumerate(labels)}
+    out = {k: {"lc": _lc(-1.0 - 0.2 * i, n=EPISODES.get(k, 300), sig=0.3, seed=i),
+               "grid_exits": np.full((4, EPISODES.get(k, 300)), 0.1 * i)}
+           for i, k in enumerate(labels)}
+    # the controller comparison (cmp): synthetic metrics per controller and level
+    out["compare"] = {"metrics": {f"{c}@{lev:g}": {"rms": 0.05 * (j + 1), "max_dev": 0.1 * (j + 1)}
+                                  for j, c in enumerate(("learned", "smc", "pumping", "smc-from-0.25"))
+                                  for lev in (0.75, 1.0, 1.2)}}
+    return out
 
 
 STUDIES = {"discretization": ["ico"] + [f"case{i}" for i in range(1, 13)],

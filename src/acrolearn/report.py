@@ -316,14 +316,16 @@ def build_db_report(store, out: Path, actuators: list[str] | None = None) -> Pat
     studies = sorted(store.studies(), key=lambda s: (order.get(s["study"], len(order)), s["study"]))
     if actuators:
         studies = [s for s in studies if s["actuator"] in actuators]
-    if not studies:
+    comparisons = {a: store.comparison(a) for a in (actuators or ("paper", "physical"))}
+    comparisons = {a: c for a, c in comparisons.items() if c is not None}
+    if not studies and not comparisons:
         raise ReportInputError(f"--db: {store.path} holds no study or training yet (run `acrolearn study run` or "
                                "`acrolearn train --db`)")
 
     def fill(stage: Path):
         figs = _Figures(stage, str(store.path))
         body = []
-        acts = sorted({s["actuator"] for s in studies})
+        acts = sorted({s["actuator"] for s in studies} | set(comparisons))
         claim_list = claims_mod.load_claims()
         toc = ["<ul>"]
         for act in acts:
@@ -380,6 +382,12 @@ def build_db_report(store, out: Path, actuators: list[str] | None = None) -> Pat
                 sec.append(_configs_details(rows))
                 sections.append("".join(sec))
             claim_data = {lab: {"lc": d.lc, "grid_exits": d.exits} for lab, d in data.items() if d.lc.size}
+            if act in comparisons:
+                from .compare import aggregate
+
+                cmp_res = comparisons[act]
+                claim_data["compare"] = {"metrics": aggregate(cmp_res["rows"])}
+                sections.append(_comparison_section(figs, cmp_res, stage))
             results = claims_mod.evaluate(claim_list, claim_data, {k: v for k, v in study_labels.items()
                                                                    if k != "train"})
             body.append(f"<h2 id='claims-{act}'>Claims of the paper's simulation sections — {act} actuator</h2>"
@@ -394,6 +402,37 @@ def build_db_report(store, out: Path, actuators: list[str] | None = None) -> Pat
                                                 str(store.path)))
 
     return _write_atomically(out, fill)
+
+
+def _comparison_section(figs: _Figures, res: dict, stage: Path) -> str:
+    from .compare import aggregate
+    from .compare import figures as cmp_figures
+
+    act = res["actuator"]
+    names = cmp_figures(res, figs.dir, source=figs.source)
+    agg = aggregate(res["rows"])
+    h = [f"<h2 id='compare-{act}'>Comparison with sliding mode control — {act} actuator</h2>",
+         "<p>ICO plant; the learned controller (trained for each H_d from zero energy) and the energy-pumping "
+         "baseline start near zero energy (0.02 α), the SMC at 0.7 α, and once at 0.25 α for H_d = 0.75 α "
+         "(the paper's failure case). Gains: <code>" + html.escape(json.dumps(res["gains"])) + "</code> (from "
+         "<code>presets/controllers.toml</code>, tuned by <code>acrolearn tune</code>). Mean ± σ over start "
+         f"phases; steady window: the second half of each {res['seconds']:g} s run.</p>",
+         "<table><tr><th>H_d / α</th><th>controller</th><th>RMS (h−H_d)/α</th><th>max |h−H_d|/α</th>"
+         "<th>settled ±5 %</th><th>settling [s]</th><th>elbow travel [°/s]</th><th>passages over the top</th>"
+         "<th>mean |M_u u̇| [W]</th></tr>"]
+    for key in sorted(agg, key=lambda k: (float(k.split("@")[1]), k)):
+        d = agg[key]
+        ctrl, lev = key.split("@")
+        h.append(f"<tr><td class=num>{float(lev):.2f}</td><td>{html.escape(ctrl)}</td>"
+                 f"<td class=num>{_fmt(d['rms'])} ± {_fmt(d['rms_std'])}</td><td class=num>{_fmt(d['max_dev'])}</td>"
+                 f"<td class=num>{d['settled_share']:.0%}</td><td class=num>{_fmt(d['settling_s'], 0)}</td>"
+                 f"<td class=num>{_fmt(d['travel_deg_s'], 0)}</td><td class=num>{_fmt(d['rotations'], 1)}</td>"
+                 f"<td class=num>{_fmt(d['abs_power_w'], 2)}</td></tr>")
+    h.append("</table>")
+    for n in names:
+        stem = n[:-4]
+        h.append(_Figures._html(stem, stem.replace("-", " ")))
+    return "".join(h)
 
 
 def studies_first(studies: list[dict], act: str) -> str:

@@ -39,57 +39,77 @@ def _grow(succ, cnt, width):
 
 
 @njit
-def _fits(succ, nk, sa, s2):
-    m = nk[sa]
-    if m < succ.shape[1]:
-        return True
-    for j in range(m):
-        if succ[sa, j] == s2:
-            return True
-    return False
-
-
-@njit
-def _add(succ, cnt, nk, nsa, rsum, sa, s2, r):
-    """Count one transition (the row must have room, see :func:`_fits`)."""
-    m = nk[sa]
-    nsa[sa] += 1
-    rsum[sa] += r
-    for j in range(m):
-        if succ[sa, j] == s2:
-            cnt[sa, j] += 1
-            return
-    succ[sa, m] = s2
-    cnt[sa, m] = 1
-    nk[sa] = m + 1
-
-
-@njit
 def merge_log(succ, cnt, nk, nsa, rsum, log_s, log_a, log_s2, log_r, start, n, n_actions, terminal, restart):
     """Fold transitions ``start..n-1`` of an episode's log into the counts.
 
     With ``restart`` the terminal state's successor is the state the plant restarted in
     (the next logged state), recorded for every action, with reward 0.  Returns -1 when
     done, or the index of the first transition whose successor row is full (the caller
-    widens the rows and calls again from there).
+    widens the rows and calls again from there).  A transition equal to the previous one
+    (most are: a cell spans many steps) reuses its slot without a search.
     """
+    width = succ.shape[1]
+    last_sa = -1
+    last_s2 = -1
+    last_j = 0
     for i in range(start, n):
         s = log_s[i]
         s2 = log_s2[i]
         sa = s * n_actions + log_a[i]
-        rs = restart and s2 == terminal and i + 1 < n
-        if not _fits(succ, nk, sa, s2):
+        if sa == last_sa and s2 == last_s2:
+            nsa[sa] += 1
+            rsum[sa] += log_r[i]
+            cnt[sa, last_j] += 1
+            continue
+        m = nk[sa]
+        j = 0
+        while j < m and succ[sa, j] != s2:
+            j += 1
+        if j == m and m == width:
             return i
+        rs = restart and s2 == terminal and i + 1 < n
+        if rs:
+            nxt = log_s[i + 1]
+            ok = True
+            for a in range(n_actions):
+                ta = terminal * n_actions + a
+                mt = nk[ta]
+                if mt == width:
+                    found = False
+                    for jj in range(mt):
+                        if succ[ta, jj] == nxt:
+                            found = True
+                    if not found:
+                        ok = False
+            if not ok:
+                return i
+        nsa[sa] += 1
+        rsum[sa] += log_r[i]
+        if j == m:
+            succ[sa, m] = s2
+            cnt[sa, m] = 1
+            nk[sa] = m + 1
+        else:
+            cnt[sa, j] += 1
+        last_sa = sa
+        last_s2 = s2
+        last_j = j
         if rs:
             nxt = log_s[i + 1]
             for a in range(n_actions):
-                if not _fits(succ, nk, terminal * n_actions + a, nxt):
-                    return i
-        _add(succ, cnt, nk, nsa, rsum, sa, s2, log_r[i])
-        if rs:
-            nxt = log_s[i + 1]
-            for a in range(n_actions):
-                _add(succ, cnt, nk, nsa, rsum, terminal * n_actions + a, nxt, 0.0)
+                ta = terminal * n_actions + a
+                mt = nk[ta]
+                nsa[ta] += 1
+                jj = 0
+                while jj < mt and succ[ta, jj] != nxt:
+                    jj += 1
+                if jj == mt:
+                    succ[ta, mt] = nxt
+                    cnt[ta, mt] = 1
+                    nk[ta] = mt + 1
+                else:
+                    cnt[ta, jj] += 1
+            last_sa = -1
     return -1
 
 

@@ -138,15 +138,47 @@ class _Figures:
         self.items: list[tuple[str, str, str]] = []
 
     def save(self, fig, name: str, caption: str, meta: dict) -> str:
+        """Queue a figure (written by :meth:`flush`); returns its HTML."""
         base = self.dir / _slug(name)
-        plots.save_figure(fig, base, {"title": caption, "source": self.source, **meta})
+        self.items.append((fig, base, {"title": caption, "source": self.source, **meta}))
         return self._html(base.name, caption)
+
+    def flush(self, workers: int | None = None):
+        """Write every queued figure (PNG + SVG), on several processes when there are many."""
+        jobs, self.items = self.items, []
+        if workers is None:
+            try:
+                workers = len(os.sched_getaffinity(0))
+            except AttributeError:  # pragma: no cover
+                workers = os.cpu_count() or 1
+        if workers <= 1 or len(jobs) < 8:
+            for job in jobs:
+                _save_job(job)
+            return
+        import multiprocessing as mp
+        import pickle
+        from concurrent.futures import ProcessPoolExecutor
+
+        blobs = [pickle.dumps(j) for j in jobs]
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
+            list(ex.map(_save_blob, blobs))
 
     @staticmethod
     def _html(stem: str, caption: str) -> str:
         c = html.escape(caption)
         return (f'<figure><img src="figures/{stem}.png" alt="{c}" loading="lazy">'
                 f'<figcaption>{c} <a href="figures/{stem}.svg">SVG</a></figcaption></figure>')
+
+
+def _save_job(job):
+    fig, base, meta = job
+    plots.save_figure(fig, base, meta)
+
+
+def _save_blob(blob: bytes):
+    import pickle
+
+    _save_job(pickle.loads(blob))
 
 
 def config_figures(figs: _Figures, d: ConfigData, prefix: str, paper_name: str | None = None) -> list[str]:
@@ -398,6 +430,7 @@ def build_db_report(store, out: Path, actuators: list[str] | None = None) -> Pat
                 {**provenance(), "actuator": act, "source": str(store.path), "claims": results},
                 default=_json_default, indent=1))
             body.extend(sections)
+        figs.flush()
         (stage / "index.html").write_text(_page("acrolearn report: the paper's simulation study", body,
                                                 str(store.path)))
 
@@ -463,6 +496,7 @@ def build_run_report(run_dir: Path, out: Path) -> Path:
         body.append(figs.save(fig, "run-lc-bands", f"{d.label}: mean ± σ of LC30 over {len(d.run_ids)} runs",
                               {"config": d.label, "config_toml": d.cfg.to_toml()}))
         body.append(_configs_details([d]))
+        figs.flush()
         (stage / "index.html").write_text(_page(f"acrolearn report: {d.label}", body, str(run_dir)))
 
     return _write_atomically(out, fill)

@@ -288,7 +288,7 @@ def band_fill(succ, cnt, nk, nsa, rsum, policy, gamma, n_actions, pos, border, k
     return e
 
 
-@njit
+@njit(fastmath={"contract"})
 def band_lu(ab, m, kl, ku, w, prow):
     """In-place LU without pivoting of the flat band block of :func:`band_fill`.
 
@@ -296,7 +296,7 @@ def band_lu(ab, m, kl, ku, w, prow):
     gamma < 1, and so are its principal blocks and their Schur complements.  Every
     update spans the full stored upper width ``ku`` (entries past the matrix's last
     column stay zero), so the inner loops have a fixed length and vectorise; unsigned
-    indices spare them numba's negative-index checks.
+    indices spare them numba's negative-index checks; multiply-adds may fuse (FMA).
     """
     one = np.uint64(1)
     uku = np.uint64(ku)

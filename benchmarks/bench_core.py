@@ -3,6 +3,9 @@
     python benchmarks/bench_core.py            # about 2 minutes on the 2-core dev machine
     python benchmarks/bench_core.py --full     # adds the 10-run ICO at full length (CLI)
 
+Wall-clock rates depend on what else runs on the machine; ``steps_per_cpu_second``
+(CPU time of the benchmark's own processes) does much less.
+
 Writes benchmarks/results/core.json and prints a table.  Numbers are machine-specific;
 the README quotes the ones measured on the project's 2-core reference machine.
 """
@@ -26,9 +29,11 @@ def bench_engine(episodes: int, batch: int) -> dict:
     warm = load_preset("ico", {"run.episodes": 2, "run.episode_seconds": 5.0})
     train_batch(warm, list(range(batch)))  # compile / load the cache
     cfg = load_preset("ico", {"run.episodes": episodes})
+    c0 = time.process_time()
     t0 = time.perf_counter()
     res = train_batch(cfg, list(range(batch)))
     wall = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     steps = sum(r.steps for r in res)
     kern = res[0].kernel_seconds * batch
     merge = sum(r.merge_seconds for r in res)
@@ -39,6 +44,7 @@ def bench_engine(episodes: int, batch: int) -> dict:
         "steps": steps,
         "wall_seconds": wall,
         "steps_per_second_per_core": steps / wall,
+        "steps_per_cpu_second": steps / cpu,  # insensitive to other processes on the machine
         "kernel_steps_per_second": steps / kern,
         "share_kernel": kern / wall,
         "share_model_update": merge / wall,
@@ -47,28 +53,42 @@ def bench_engine(episodes: int, batch: int) -> dict:
     }
 
 
-def bench_cold_pi() -> dict:
+def bench_cold_pi(repeats: int = 9) -> dict:
+    """Policy iteration from v = 0, policy = 0 on the model of 20 ICO / case-6 episodes.
+
+    Every repetition starts from a fresh copy of the counts (no factorisation kept from
+    the one before); the machine is shared, so the median and the minimum are reported.
+    """
     from acrolearn.config import load_preset
     from acrolearn.engine import train_run
+    from acrolearn.learner import TabularModel
 
     out = {}
     for name in ("ico", "case6"):
         cfg = load_preset(name, {"run.episodes": 20})
-        m = train_run(cfg, 0).model
-        times = []
-        iters = []
-        for _ in range(5):
+        src = train_run(cfg, 0).model
+        arrs = {k: v.copy() for k, v in src.arrays().items()}
+
+        def fresh():
+            m = TabularModel.from_arrays(src.n_states, src.n_actions, arrs, order=src.order)
             m.v[:] = 0.0
             m.policy[:] = 0
+            return m
+
+        times, iters, one = [], [], []
+        for _ in range(repeats):
+            m = fresh()
             t0 = time.perf_counter()
             info = m.policy_iteration(cfg.learner.gamma, "exact")
             times.append(time.perf_counter() - t0)
             iters.append(info["iterations"])
-        t0 = time.perf_counter()
-        m.evaluate(cfg.learner.gamma, "exact")
-        one = time.perf_counter() - t0
+            m = fresh()
+            t0 = time.perf_counter()
+            m.evaluate(cfg.learner.gamma, "exact")
+            one.append(time.perf_counter() - t0)
         out[name] = {"n_states": cfg.grid.n_states, "cold_pi_ms_median": float(np.median(times) * 1e3),
-                     "iterations": int(np.median(iters)), "one_exact_evaluation_ms": one * 1e3}
+                     "cold_pi_ms_min": float(np.min(times) * 1e3), "iterations": int(np.median(iters)),
+                     "one_exact_evaluation_ms": float(np.median(one) * 1e3)}
     return out
 
 
@@ -91,9 +111,17 @@ def bench_gymnasium(n: int = 200_000) -> dict:
 
 
 def bench_full_ico() -> dict:
+    import resource
+
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     p = subprocess.run([sys.executable, "-m", "acrolearn.cli", "train", "--preset", "ico", "--runs", "10",
                         "--json", "--quiet"], capture_output=True, text=True, check=True)
-    return json.loads(p.stdout)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    out = json.loads(p.stdout)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    out["cpu_seconds_all_processes"] = cpu
+    out["steps_per_cpu_second"] = out["steps"] / cpu  # per core, start-up and the parent included
+    return out
 
 
 def main():

@@ -88,18 +88,9 @@ def cmd_train(args) -> int:
             stage = prepare_out(Path(args.out), overwrite=args.overwrite)
         except OutputError as e:
             return _err(str(e), 2)
-    store = None
-    if args.db is not None:
-        from .store import Store, StoreInputError, StoreRuntimeError
-
-        try:
-            store = Store(args.db)
-        except StoreInputError as e:
-            _cleanup(stage)
-            return _err(str(e), 2)
-        except StoreRuntimeError as e:
-            _cleanup(stage)
-            return _err(str(e), 1)
+    store, code = _open_store(args.db, stage)
+    if code is not None:
+        return code
     workers = args.workers or default_workers()
     total = cfg.run.runs * cfg.run.episodes
     t0 = time.perf_counter()
@@ -168,6 +159,19 @@ def cmd_train(args) -> int:
     else:
         _print_summary(summary)
     return 0
+
+
+def _open_store(db, stage=None):
+    """Open ``--db`` for writing: ``(store, None)``, or ``(None, exit code)`` after one line."""
+    from .store import Store, StoreInputError, StoreRuntimeError
+
+    if db is None:
+        return None, None
+    try:
+        return Store(db), None
+    except (StoreInputError, StoreRuntimeError) as e:
+        _cleanup(stage)
+        return None, _err(str(e), 2 if isinstance(e, StoreInputError) else 1)
 
 
 def _train_members(store, cfg):
@@ -615,7 +619,7 @@ def compare_cli(args) -> tuple[int, dict | None]:
     import numpy as np
 
     from .compare import figures, metrics_table, run_comparison, train_policies
-    from .store import StoreInputError, StoreRuntimeError
+    from .store import StoreRuntimeError
 
     acts = ["paper", "physical"] if args.actuator == "both" else [args.actuator]
     if args.runs < 1 or args.starts < 1 or args.seconds <= 0:
@@ -628,18 +632,9 @@ def compare_cli(args) -> tuple[int, dict | None]:
             stage = prepare_out(Path(args.out), overwrite=args.overwrite)
         except OutputError as e:
             return _err(str(e), 2), None
-    store = None
-    if args.db:
-        from .store import Store
-
-        try:
-            store = Store(args.db)
-        except StoreInputError as e:
-            _cleanup(stage)
-            return _err(str(e), 2), None
-        except StoreRuntimeError as e:
-            _cleanup(stage)
-            return _err(str(e), 1), None
+    store, code = _open_store(args.db, stage)
+    if code is not None:
+        return code, None
     ov = {}
     if args.episodes:
         ov["run.episodes"] = args.episodes
@@ -738,18 +733,9 @@ def cmd_reproduce_rotation(args) -> int:
         ov = _overrides(args.set)
     except (OutputError, ConfigError) as e:
         return _err(str(e), 2)
-    store = None
-    if args.db:
-        from .store import Store, StoreInputError, StoreRuntimeError
-
-        try:
-            store = Store(args.db)
-        except StoreInputError as e:
-            _cleanup(stage)
-            return _err(str(e), 2)
-        except StoreRuntimeError as e:
-            _cleanup(stage)
-            return _err(str(e), 1)
+    store, code = _open_store(args.db, stage)
+    if code is not None:
+        return code
     try:
         res = run_rotation(args.runs, args.actuator, ov, args.workers)
     except ConfigError as e:

@@ -221,7 +221,7 @@ def figures(result: dict, out_dir, source: str = "acrolearn compare smc") -> lis
         if not group:
             continue
         labels = {"learned": "RL (learned, H0 ≈ 0)", "smc": f"SMC (H0 = {SMC_H0} α)",
-                  "pumping": f"energy pumping (H0 ≈ 0)"}
+                  "pumping": "energy pumping (H0 ≈ 0)"}
         g = {labels[c]: tr for c, tr in group.items()}
         meta = {"actuator": act, "level": lev, "source": source, "gains": result["gains"]}
         fig = plots.controller_energy(g, cfg.target_value, a, title=f"H_d = {lev:.2f} α ({act} actuator)")

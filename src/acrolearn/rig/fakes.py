@@ -1,0 +1,288 @@
+"""Fake devices: what the tests and the digital twin put under the real drivers.
+
+:class:`FakeMPU6050Bus` is a register-level MPU-6050 on an smbus2-style bus: it keeps the
+register file, honours reset, sleep, the range and rate registers, and answers the 14-byte
+burst from 0x3B with the specific force and rate a sensor at radius r on link 1 measures
+for the true state a ``source(t) -> (theta, theta_d, theta_dd)`` gives (the twin's plant),
+plus gyro noise, bias and bias random walk, accelerometer noise and bias, quantisation and
+saturation, and optional I2C errors (``OSError(121)``, EREMOTEIO, at a given rate).
+
+:class:`FakePigpio` stands for a ``pigpio.pi()`` connection, :func:`make_fake_pwm_tree`
+builds a sysfs PWM tree in a folder, :func:`mock_pin_factory` is gpiozero's own
+``MockFactory`` with PWM pins.  :func:`fake_servo_backend` builds any of the three with a
+probe that reads the pulse back *from the fake hardware* (pigpio's table, the sysfs files,
+the mock pin's duty cycle), which is what the twin's servo follows.
+"""
+
+from __future__ import annotations
+
+import errno
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .mpu6050 import (ACCEL_AFS_SEL, ACCEL_CONFIG, ACCEL_LSB_PER_G, ACCEL_XOUT_H, BURST_LENGTH, CONFIG,
+                      DEVICE_RESET, G0, GYRO_CONFIG, GYRO_FS_SEL, GYRO_LSB_PER_DPS, PWR_MGMT_1, SLEEP,
+                      SMPLRT_DIV, TEMP_LSB_PER_C, TEMP_OFFSET_C, WHO_AM_I)
+from .servo import GpiozeroPwm, PigpioPwm, SysfsPwm
+
+
+def _eremoteio():
+    return OSError(errno.EREMOTEIO, "Remote I/O error")
+
+
+def _word(v: float) -> int:
+    """Round and saturate to a signed 16-bit word."""
+    return int(min(max(round(v), -32768), 32767))
+
+
+class FakeMPU6050Bus:
+    """A register-level MPU-6050 at ``address`` on a fake I2C bus.
+
+    ``imu`` is the :class:`acrolearn.rig.settings.ImuSettings` (radius and axis mapping of
+    the mounting), ``twin`` the :class:`acrolearn.rig.settings.TwinSettings` (noise, bias,
+    errors).  ``clock()`` gives the time of a read; with ``advance`` (the simulated clock's)
+    every transaction takes ``twin.i2c_read_seconds``.
+    """
+
+    def __init__(self, source, imu, twin, clock, g: float = 9.81, advance=None, who_am_i: int = 0x68,
+                 rng: np.random.Generator | None = None):
+        self.source = source
+        self.imu = imu
+        self.tw = twin
+        self.clock = clock
+        self.advance = advance
+        self.g = g
+        self.address = imu.address
+        self.rng = rng if rng is not None else np.random.default_rng(twin.seed)
+        self.regs = bytearray(128)
+        self._who = who_am_i
+        self._power_on_reset()
+        self.writes: list[tuple[int, int]] = []  # every register write, in order
+        self.transactions = 0
+        self.burst_reads = 0
+        self.errors_injected = 0
+        self.online = True  # False: the device stops answering (unplugged)
+        self.bias_gyro = np.array([0.0, 0.0, 0.0])
+        self.bias_gyro[self._axis_index(imu.gyro_axis)] = math.radians(twin.gyro_bias_dps) * self._sign(imu.gyro_axis)
+        others = [i for i in range(3) if i != self._axis_index(imu.gyro_axis)]
+        self.bias_gyro[others[0]] = math.radians(-0.7)
+        self.bias_gyro[others[1]] = math.radians(0.4)
+        self.bias_accel = np.full(3, twin.accel_bias)
+        self._t_last = None
+
+    # -- helpers ---------------------------------------------------------------------
+    @staticmethod
+    def _axis_index(name: str) -> int:
+        return "xyz".index(name[1])
+
+    @staticmethod
+    def _sign(name: str) -> float:
+        return 1.0 if name[0] == "+" else -1.0
+
+    def _power_on_reset(self):
+        self.regs[:] = bytes(128)
+        self.regs[PWR_MGMT_1] = SLEEP
+        self.regs[WHO_AM_I] = self._who
+
+    def _transaction(self, addr):
+        self.transactions += 1
+        if self.advance is not None and self.tw.i2c_read_seconds > 0:
+            self.advance(self.tw.i2c_read_seconds)
+        if addr != self.address or not self.online:
+            raise _eremoteio()
+        if self.tw.imu_bus_error_rate > 0 and self.rng.random() < self.tw.imu_bus_error_rate:
+            self.errors_injected += 1
+            raise _eremoteio()
+
+    @property
+    def sleeping(self) -> bool:
+        return bool(self.regs[PWR_MGMT_1] & SLEEP)
+
+    @property
+    def gyro_range_dps(self) -> int:
+        fs = (self.regs[GYRO_CONFIG] >> 3) & 3
+        return {v: k for k, v in GYRO_FS_SEL.items()}[fs]
+
+    @property
+    def accel_range_g(self) -> int:
+        fs = (self.regs[ACCEL_CONFIG] >> 3) & 3
+        return {v: k for k, v in ACCEL_AFS_SEL.items()}[fs]
+
+    @property
+    def sample_rate_hz(self) -> float:
+        base = 8000.0 if (self.regs[CONFIG] & 7) in (0, 7) else 1000.0
+        return base / (1 + self.regs[SMPLRT_DIV])
+
+    # -- smbus2 interface ---------------------------------------------------------------
+    def write_byte_data(self, addr, reg, value):
+        self._transaction(addr)
+        value &= 0xFF
+        self.writes.append((reg, value))
+        if reg == PWR_MGMT_1 and value & DEVICE_RESET:
+            self._power_on_reset()
+            return
+        if reg != WHO_AM_I:
+            self.regs[reg] = value
+
+    def read_byte_data(self, addr, reg):
+        self._transaction(addr)
+        return self.regs[reg]
+
+    def read_i2c_block_data(self, addr, reg, length):
+        self._transaction(addr)
+        if reg == ACCEL_XOUT_H and length == BURST_LENGTH:
+            self.burst_reads += 1
+            self._fill_sample()
+        return list(self.regs[reg:reg + length])
+
+    def close(self):
+        pass
+
+    # -- the sensor -------------------------------------------------------------------
+    def true_signals(self, theta, theta_d, theta_dd):
+        """Specific force [m/s^2] and rate [rad/s] in the sensor's x, y, z (noise-free, bias-free)."""
+        r = self.imu.radius
+        f_rad = -r * theta_d * theta_d - self.g * math.cos(theta)
+        f_tan = r * theta_dd + self.g * math.sin(theta)
+        acc = np.zeros(3)
+        gyr = np.zeros(3)
+        acc[self._axis_index(self.imu.radial_axis)] = self._sign(self.imu.radial_axis) * f_rad
+        acc[self._axis_index(self.imu.tangential_axis)] = self._sign(self.imu.tangential_axis) * f_tan
+        gyr[self._axis_index(self.imu.gyro_axis)] = self._sign(self.imu.gyro_axis) * theta_d
+        return acc, gyr
+
+    def _fill_sample(self):
+        t = self.clock()
+        if self.sleeping:  # asleep: the data registers hold zeros
+            self.regs[ACCEL_XOUT_H:ACCEL_XOUT_H + BURST_LENGTH] = bytes(BURST_LENGTH)
+            return
+        if self._t_last is not None and t > self._t_last and self.tw.gyro_bias_walk_dps > 0:
+            step = math.radians(self.tw.gyro_bias_walk_dps) * math.sqrt(t - self._t_last)
+            self.bias_gyro += step * self.rng.standard_normal(3)
+        self._t_last = t
+        th, om, omd = self.source(t)
+        acc, gyr = self.true_signals(th, om, omd)
+        acc = acc + self.bias_accel + self.tw.accel_noise * self.rng.standard_normal(3)
+        gyr = gyr + self.bias_gyro + math.radians(self.tw.gyro_noise_dps) * self.rng.standard_normal(3)
+        ka = ACCEL_LSB_PER_G[self.accel_range_g] / G0
+        kg = GYRO_LSB_PER_DPS[self.gyro_range_dps] * 180.0 / math.pi
+        words = [_word(a * ka) for a in acc]
+        words.append(_word((self.tw.temperature_c - TEMP_OFFSET_C) * TEMP_LSB_PER_C))
+        words += [_word(w * kg) for w in gyr]
+        out = bytearray()
+        for w in words:
+            out += (w & 0xFFFF).to_bytes(2, "big")
+        self.regs[ACCEL_XOUT_H:ACCEL_XOUT_H + BURST_LENGTH] = out
+
+
+class StaticSource:
+    """A fixed true state (theta, theta_d, theta_dd) for unit tests of the driver."""
+
+    def __init__(self, theta=0.0, theta_d=0.0, theta_dd=0.0):
+        self.state = (theta, theta_d, theta_dd)
+
+    def __call__(self, t):
+        return self.state
+
+
+# ----------------------------------------------------------------------------- servo fakes
+class PigpioError(Exception):
+    """What pigpio raises (``pigpio.error``)."""
+
+
+class FakePigpio:
+    """A ``pigpio.pi()`` connection: ``connected``, ``set/get_servo_pulsewidth``, ``stop``."""
+
+    def __init__(self, connected: bool = True):
+        self.connected = connected
+        self.pulses: dict[int, int] = {}
+        self.writes: list[tuple[int, int]] = []
+        self.fail = False  # True: every call raises (the daemon died)
+
+    def set_servo_pulsewidth(self, gpio, pulsewidth):
+        if self.fail or not self.connected:
+            raise PigpioError("pigpiod connection lost")
+        if pulsewidth != 0 and not 500 <= pulsewidth <= 2500:
+            raise PigpioError(f"GPIO {gpio}: bad pulsewidth {pulsewidth} (PI_BAD_PULSEWIDTH)")
+        self.pulses[gpio] = int(pulsewidth)
+        self.writes.append((gpio, int(pulsewidth)))
+
+    def get_servo_pulsewidth(self, gpio):
+        if self.fail:
+            raise PigpioError("pigpiod connection lost")
+        return self.pulses.get(gpio, 0)
+
+    def stop(self):
+        self.connected = False
+
+
+def make_fake_pwm_tree(root: str | Path, chip: int = 0, npwm: int = 2, exported: bool = True) -> Path:
+    """A sysfs PWM tree under ``root`` (``pwmchipN/{export,unexport,npwm}`` and, exported, ``pwmM/*``)."""
+    root = Path(root)
+    cd = root / f"pwmchip{chip}"
+    cd.mkdir(parents=True, exist_ok=True)
+    (cd / "export").write_text("")
+    (cd / "unexport").write_text("")
+    (cd / "npwm").write_text(f"{npwm}\n")
+    if exported:
+        for m in range(npwm):
+            d = cd / f"pwm{m}"
+            d.mkdir(exist_ok=True)
+            for n, v in (("period", "0"), ("duty_cycle", "0"), ("enable", "0"), ("polarity", "normal")):
+                (d / n).write_text(v + "\n")
+    return root
+
+
+def mock_pin_factory():
+    """gpiozero's ``MockFactory`` with PWM-capable mock pins."""
+    from gpiozero.pins.mock import MockFactory, MockPWMPin
+
+    return MockFactory(pin_class=MockPWMPin)
+
+
+def fake_servo_backend(servo, backend: str | None = None, tmpdir: str | Path | None = None):
+    """``(backend, probe)``: the named backend on its fake hardware, and ``probe() -> pulse us or None``.
+
+    The probe reads what the fake hardware holds, not what the backend believes it wrote.
+    """
+    backend = backend or servo.backend
+    if backend == "pigpio":
+        pi = FakePigpio()
+        be = PigpioPwm(pi, servo.gpio)
+
+        def probe():
+            p = pi.pulses.get(servo.gpio, 0)
+            return None if p == 0 else float(p)
+
+        be.fake = pi
+        return be, probe
+    if backend == "rpi-hardware-pwm":
+        if tmpdir is None:
+            import tempfile
+
+            tmpdir = tempfile.mkdtemp(prefix="acrolearn-sysfs-")
+        root = make_fake_pwm_tree(Path(tmpdir) / "pwm", servo.pwm_chip, max(2, servo.pwm_channel + 1))
+        be = SysfsPwm(servo.pwm_chip, servo.pwm_channel, servo.frame_us, root=root)
+        d = be.dir
+
+        def probe():
+            if (d / "enable").read_text().strip() != "1":
+                return None
+            return int((d / "duty_cycle").read_text().strip()) / 1000.0
+
+        be.fake = root
+        return be, probe
+    if backend == "gpiozero":
+        factory = mock_pin_factory()
+        be = GpiozeroPwm(servo.gpio, servo.pulse_min_us, servo.pulse_max_us, servo.frame_us, pin_factory=factory)
+        pin = factory.pin(servo.gpio)
+
+        def probe():
+            st = pin.state
+            return None if not st else float(st) * servo.frame_us
+
+        be.fake = factory
+        return be, probe
+    raise ValueError(f"servo.backend: {backend!r}")

@@ -1,0 +1,480 @@
+"""The rig's runtime: fixed-rate loop, the paper's learner on the IMU, braking, safe stop, resume.
+
+One tick per IMU sample (``imu.sample_rate_hz``) at absolute deadlines t0 + k T of an
+injectable clock (simulated for tests and the twin, ``time.monotonic`` on the rig): read
+the IMU, update the complementary filter.  Every ``run.dt / T`` ticks is a decision:
+discretise (theta, theta_d) on the learn config's grid, take the learner's policy action
+(epsilon-greedy), move the servo setpoint by the action (``acrolearn.actuators.apply_action``)
+and write it.  A tick that starts after its deadline is an overrun: counted, logged, and
+ticks it missed entirely are skipped (the schedule never drifts); too many in a row or in
+an episode stop the rig.
+
+Between episodes the transitions are merged and policy iteration runs in a thread while
+the braking function (link 2 as an active damper: elbow at neutral - gain * theta_d, low-passed)
+brings link 1 to rest; at rest the gyro bias is re-estimated.  A grid exit inside an
+episode (terminal state) gets the penalty, the brake brings link 1 to rest, and the
+episode goes on from there (the simulation's restart: the learner records the terminal
+state's successor as the rest state).
+
+Every decision is one JSON line, written and flushed at once (a header line per start with
+version, commit, rig settings and learn config; ``episode`` and ``stop`` lines), so a
+SIGKILL loses at most the step in flight.  The model is saved (npz via
+:func:`acrolearn.artifacts.save_model`, written to a temporary name and renamed) after every
+episode; the next start drives the servo to neutral first and resumes from it.  Any device
+error, SIGINT/SIGTERM or too many overruns: servo to neutral, a ``stop`` line, log flushed
+and synced, :class:`RigStop` raised.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..actuators import action_codes, actuator_array, apply_action
+from ..config import Config, ConfigError
+from ..grid import TERMINAL, grid_array, solver_order, state_index
+from ..learner import TabularModel
+from ..provenance import provenance
+from ..tasks import PENALTY, energy_and_reward, task_array
+from .devices import DEVICE_ERRORS
+from .estimation import AngleEstimator, still_bias
+
+LOG_NAME = "steps.jsonl"
+MODEL_NAME = "model.npz"
+
+
+class RigStop(RuntimeError):
+    """The rig stopped safely (servo at neutral, log flushed); the message says why."""
+
+
+class Interrupted(Exception):
+    pass
+
+
+class OverrunError(Exception):
+    pass
+
+
+# ----------------------------------------------------------------------------- loop
+class RateLoop:
+    """Absolute deadlines t0 + k * period on ``clock``; overruns counted, lateness recorded."""
+
+    def __init__(self, clock, period: float, max_consecutive: int = 5):
+        self.clock = clock
+        self.period = float(period)
+        self.max_consecutive = int(max_consecutive)
+        self.start()
+
+    def start(self):
+        self.t0 = self.clock.now()
+        self.k = 0
+        self.overruns = 0
+        self.skipped = 0
+        self.consecutive = 0
+        self.lateness: list[float] = []
+
+    def wait(self) -> float:
+        """Sleep until the next deadline (or note the overrun); returns the lateness [s]."""
+        self.k += 1
+        deadline = self.t0 + self.k * self.period
+        now = self.clock.now()
+        if now > deadline:
+            self.overruns += 1
+            self.consecutive += 1
+            missed = int((now - deadline) // self.period)
+            if missed:
+                self.k += missed
+                self.skipped += missed
+                deadline += missed * self.period
+            if self.consecutive > self.max_consecutive:
+                raise OverrunError(f"{self.consecutive} ticks in a row missed their {self.period * 1e3:.1f} ms "
+                                   f"deadline")
+        else:
+            self.consecutive = 0
+            self.clock.sleep_until(deadline)
+        late = self.clock.now() - deadline
+        self.lateness.append(late)
+        return late
+
+    def jitter(self) -> dict:
+        """Lateness statistics [ms] since ``start`` or the last ``reset_stats``."""
+        if not self.lateness:
+            return {"ticks": 0, "late_p50_ms": 0.0, "late_p99_ms": 0.0, "late_max_ms": 0.0}
+        a = np.asarray(self.lateness) * 1e3
+        return {"ticks": int(a.size), "late_p50_ms": float(np.median(a)), "late_p99_ms": float(np.percentile(a, 99)),
+                "late_max_ms": float(a.max())}
+
+    def reset_stats(self):
+        self.lateness = []
+
+
+# ----------------------------------------------------------------------------- log
+class StepLog:
+    """Append-only JSON lines, each written and flushed on its own."""
+
+    def __init__(self, path: Path, fsync: bool = True):
+        self.path = Path(path)
+        self.fsync_enabled = fsync
+        torn = False
+        if self.path.exists() and self.path.stat().st_size > 0:
+            with open(self.path, "rb") as f:
+                f.seek(-1, os.SEEK_END)
+                torn = f.read(1) != b"\n"
+        self.f = open(self.path, "a", buffering=1)
+        if torn:  # a kill cut the last line short: end it, so the next record starts on its own line
+            self.f.write("\n")
+
+    def write(self, rec: dict):
+        self.f.write(json.dumps(rec, separators=(",", ":"), allow_nan=False) + "\n")
+        self.f.flush()
+
+    def sync(self):
+        self.f.flush()
+        if self.fsync_enabled:
+            os.fsync(self.f.fileno())
+
+    def close(self):
+        if not self.f.closed:
+            self.sync()
+            self.f.close()
+
+
+def read_log(path: Path) -> list[dict]:
+    """The log's records; a last line cut short by a kill is left out."""
+    out = []
+    with open(path) as f:
+        for line in f:
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError:
+                continue
+    return out
+
+
+def _r(x, n=5):
+    return None if x is None else round(float(x), n)
+
+
+# ----------------------------------------------------------------------------- runtime
+class RigRuntime:
+    """The paper's ICO_exp on an IMU, a servo and a clock (rig or twin)."""
+
+    def __init__(self, rs, cfg: Config, devices, out: Path | None = None, seed: int | None = None, echo=None):
+        self.rs = rs
+        self.cfg = cfg
+        self.dev = devices
+        self.imu = devices.imu
+        self.servo = devices.servo
+        self.clock = devices.clock
+        self.twin = devices.twin
+        self.echo = echo or (lambda msg: None)
+        n = cfg.run.dt / rs.imu.period
+        if abs(n - round(n)) > 1e-6 or round(n) < 1:
+            raise ConfigError(f"imu.sample_rate_hz: run.dt = {cfg.run.dt} s must be a whole number of IMU periods "
+                              f"({rs.imu.period * 1e3:g} ms)")
+        self.ticks_per_decision = int(round(n))
+        if not getattr(cfg.learner, "is_paper_learner", True):
+            raise ConfigError("learner: the rig runtime runs the paper's learner only (elbow_cells = 1, "
+                              "elbow_memory = none, hold_steps = 1, epsilon_decay = 0)")
+        self.G = grid_array(cfg.grid)
+        self.T = task_array(cfg)
+        self.A = actuator_array(cfg.actuator, cfg.run.dt, cfg.run.substeps)
+        self.codes = action_codes(cfg.actuator.actions)
+        self.terminal = int(self.G[TERMINAL])
+        self.loop = RateLoop(self.clock, rs.imu.period, rs.runtime.max_consecutive_overruns)
+        self.est = AngleEstimator(rs.imu, rs.estimation)
+        self.out = Path(out) if out is not None else None
+        self.log: StepLog | None = None
+        self.seed = cfg.run.seed if seed is None else seed
+        self._stop_signal: str | None = None
+        # compute times [s], device I/O excluded: the filter per tick; policy, setpoint, servo
+        # write, discretisation and reward per decision
+        self.compute_tick: list[float] = []
+        self.compute_decision: list[float] = []
+        self.episode_overruns = 0
+        self.bias_history: list[float] = []
+        self._tick_compute = 0.0
+        self._last_sample = None
+
+    # -- plumbing ------------------------------------------------------------------------
+    def _write(self, rec: dict):
+        if self.log is not None:
+            self.log.write(rec)
+
+    def _signals(self):
+        def handler(signum, frame):
+            self._stop_signal = signal.Signals(signum).name
+
+        old = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                old[sig] = signal.signal(sig, handler)
+        return old
+
+    def tick(self):
+        """One IMU period: wait for the deadline, read, filter.  Returns the lateness [s]."""
+        if self._stop_signal:
+            raise Interrupted(self._stop_signal)
+        over0 = self.loop.overruns
+        late = self.loop.wait()
+        self.episode_overruns += self.loop.overruns - over0
+        s = self.imu.read()
+        self._last_sample = s
+        c0 = time.perf_counter()
+        self.est.update(s)
+        self._tick_compute = time.perf_counter() - c0
+        return late
+
+    def energy(self) -> float:
+        return float(energy_and_reward(self.est.theta_d, math.cos(self.est.theta), self.T)[0])
+
+    # -- bring-up, still period, braking -------------------------------------------------------
+    def still(self, seconds: float):
+        self.loop.start()
+        samples = []
+        for _ in range(max(1, int(round(seconds / self.rs.imu.period)))):
+            self.loop.wait()
+            samples.append(self.imu.read())
+        return still_bias(samples, self.rs.imu, self.rs.estimation)
+
+    def bring_up(self, tries: int = 3):
+        """Servo to neutral, IMU configured, gyro bias from a still period (retried while link 1 moves)."""
+        self.servo.neutral()
+        self.imu.configure()
+        self.clock.sleep(self.rs.runtime.settle_seconds)
+        res = None
+        for _ in range(tries):
+            res = self.still(self.rs.estimation.still_seconds)
+            if res.accepted:
+                break
+        if not res.accepted:
+            raise RigStop(f"gyro bias refused: {res.reason}")
+        self.est.reset(res.theta0, res.bias)
+        self.bias_history.append(res.bias)
+        self._write({"type": "bias", "t": _r(self.clock.now()), "bias_dps": _r(math.degrees(res.bias)),
+                     "std_dps": _r(math.degrees(res.std)), "theta0_deg": _r(math.degrees(res.theta0), 3)})
+        self.loop.start()
+        return res
+
+    def brake(self) -> dict:
+        """Link 2 as an active damper until link 1 rests (scaled energy below the threshold), then re-bias."""
+        rt = self.rs.runtime
+        m = self.servo.map
+        t_start = self.clock.now()
+        rest_ticks = int(round(rt.brake_rest_seconds / self.rs.imu.period))
+        rest_rate = math.radians(rt.brake_rest_rate_dps)
+        per = self.rs.imu.period
+        k_f = per / (rt.brake_filter_s + per)
+        c = self.servo.setpoint if self.servo.setpoint is not None else m.neutral
+        quiet = 0
+        ticks = 0
+        while quiet < rest_ticks:
+            self.tick()
+            ticks += 1
+            if self.energy() < rt.brake_rest_energy and abs(self.est.theta_d) < rest_rate:
+                quiet += 1
+            else:
+                quiet = 0
+            target = m.neutral - rt.brake_gain * self.est.theta_d
+            c += k_f * (target - c)
+            self.servo.set_angle(c)
+            if self.clock.now() - t_start > rt.brake_max_seconds:
+                raise RigStop(f"brake: link 1 still moving after {rt.brake_max_seconds:g} s "
+                              f"(scaled energy {self.energy():.2f}); check the servo and runtime.brake_gain")
+        self.servo.neutral()
+        for _ in range(int(round(rt.settle_seconds / self.rs.imu.period))):
+            self.tick()
+        # re-estimate the gyro bias at rest (the filter keeps its angle)
+        samples = []
+        for _ in range(int(round(self.rs.estimation.still_seconds / self.rs.imu.period))):
+            self.tick()
+            samples.append(self._last_sample)
+        res = still_bias(samples, self.rs.imu, self.rs.estimation)
+        if res.accepted:
+            self.est.bias = res.bias
+            self.bias_history.append(res.bias)
+        rec = {"type": "brake", "t": _r(self.clock.now()), "seconds": _r(self.clock.now() - t_start, 3),
+               "bias_dps": _r(math.degrees(res.bias)), "bias_accepted": res.accepted}
+        self._write(rec)
+        return rec
+
+    # -- the learner ------------------------------------------------------------------------
+    def new_model(self) -> TabularModel:
+        g = self.cfg.grid
+        return TabularModel(g.n_states, len(self.codes), self.cfg.learner.successor_slots,
+                            order=solver_order(g.n_theta, g.n_thetad))
+
+    def episode(self, k: int, model: TabularModel, rng: np.random.Generator) -> dict:
+        """One episode of ``run.episode_seconds``: decisions every ``run.dt``, every step logged."""
+        cfg = self.cfg
+        n = cfg.run.steps_per_episode
+        dt = cfg.run.dt
+        eps = cfg.learner.epsilon
+        na = len(self.codes)
+        after = int(round(cfg.task.metric_after_s / dt))
+        log_s = np.zeros(n, dtype=np.int64)
+        log_a = np.zeros(n, dtype=np.int64)
+        log_s2 = np.zeros(n, dtype=np.int64)
+        log_r = np.zeros(n)
+        energies = np.zeros(n)
+        exits = 0
+        explored = 0
+        c = self.servo.setpoint if self.servo.setpoint is not None else self.servo.map.neutral
+        s = int(state_index(self.est.theta, self.est.theta_d, self.G))
+        self.episode_overruns = 0
+        self.loop.reset_stats()
+        if self.twin is not None:
+            self.twin.power_since()
+        t_wall = time.perf_counter()
+        for i in range(n):
+            c0 = time.perf_counter()
+            if rng.random() < eps:
+                a = int(rng.integers(na))
+                explored += 1
+            else:
+                a = int(model.policy[s])
+            c = float(apply_action(int(self.codes[a]), c, self.A))
+            c = self.servo.set_angle(c)
+            spent = time.perf_counter() - c0
+            late_max = 0.0
+            for _ in range(self.ticks_per_decision):
+                late_max = max(late_max, self.tick())
+                self.compute_tick.append(self._tick_compute)
+            c0 = time.perf_counter()
+            th, om = self.est.theta, self.est.theta_d
+            s2 = int(state_index(th, om, self.G))
+            e, r = energy_and_reward(om, math.cos(th), self.T)
+            if s2 == self.terminal:
+                r = float(self.T[PENALTY])
+                exits += 1
+            self.compute_decision.append(spent + time.perf_counter() - c0)
+            log_s[i], log_a[i], log_s2[i], log_r[i] = s, a, s2, r
+            energies[i] = e
+            rec = {"type": "step", "ep": k, "i": i, "t": _r((i + 1) * dt, 3), "theta": _r(th), "theta_d": _r(om),
+                   "s": s, "a": a, "u_cmd_deg": _r(math.degrees(c), 3), "s2": s2, "r": _r(r), "E": _r(e),
+                   "power_w": _r(self.twin.power_since(), 6) if self.twin is not None else None,
+                   "late_ms": _r(late_max * 1e3, 3), "overruns": self.loop.overruns}
+            if self.twin is not None:
+                tr = self.twin.truth()
+                rec["true_theta"] = _r(tr["theta"] % (2 * math.pi))
+                rec["true_theta_d"] = _r(tr["theta_d"])
+            self._write(rec)
+            frac = self.episode_overruns / max(1, (i + 1) * self.ticks_per_decision)
+            if i >= 10 and frac > self.rs.runtime.max_overrun_fraction:
+                raise OverrunError(f"{self.episode_overruns} of {(i + 1) * self.ticks_per_decision} ticks "
+                                   f"overran in episode {k}")
+            if s2 == self.terminal:
+                self.brake()  # restart at rest; the next logged state is the terminal's successor
+                c = self.servo.setpoint
+                s = int(state_index(self.est.theta, self.est.theta_d, self.G))
+            else:
+                s = s2
+        swing = log_r[:after] if after > 0 else log_r
+        hold = log_r[after:]
+        return {"log": (log_s, log_a, log_s2, log_r), "n": n, "episode": k,
+                "mean_reward": float(log_r.mean()), "swing_reward": float(swing.mean()) if swing.size else None,
+                "hold_reward": float(hold.mean()) if hold.size else None,
+                "mean_energy": float(energies.mean()), "hold_energy": float(energies[after:].mean()) if n > after else None,
+                "grid_exits": exits, "explored": explored, "overruns": self.episode_overruns,
+                "wall_s": time.perf_counter() - t_wall, **self.loop.jitter()}
+
+    def save(self, model: TabularModel, episodes_done: int):
+        from ..artifacts import save_model
+
+        tmp = self.out / ".model-tmp.npz"
+        save_model(tmp, model, self.cfg, {"episodes_done": int(episodes_done), "rig": "acrolearn.rig"})
+        os.replace(tmp, self.out / MODEL_NAME)
+
+    def load(self) -> tuple[TabularModel, int]:
+        """The saved model and its episode count, or a fresh model and 0."""
+        p = self.out / MODEL_NAME if self.out is not None else None
+        if p is None or not p.exists():
+            return self.new_model(), 0
+        from ..artifacts import load_model
+
+        model, _, meta = load_model(p, expect=self.cfg)
+        g = self.cfg.grid
+        model.order = solver_order(g.n_theta, g.n_thetad)
+        model.border = int(np.argmax(model.order))
+        return model, int(meta.get("episodes_done", 0))
+
+    def header(self, kind: str) -> dict:
+        return {"type": "header", "kind": kind, "time_unix": round(time.time(), 3), **provenance(),
+                "device": "twin" if self.twin is not None else "pi", "rig_settings": self.rs.to_dict(),
+                "learn_config": self.cfg.to_dict()}
+
+    def learn(self, episodes: int | None = None, on_episode=None) -> list[dict]:
+        """Run (or resume) the learning: episodes until ``episodes`` (default run.episodes) are done."""
+        if self.out is None:
+            raise ValueError("learn needs an output folder")
+        self.out.mkdir(parents=True, exist_ok=True)
+        total = self.cfg.run.episodes if episodes is None else int(episodes)
+        self.log = StepLog(self.out / LOG_NAME, self.rs.runtime.fsync_every_episode)
+        old = self._signals()
+        results = []
+        try:
+            self.servo.neutral()  # first thing at every start, before anything can fail
+            model, done = self.load()
+            self._write({**self.header("learn"), "resume_from_episode": done})
+            if done:
+                self.echo(f"resuming after episode {done} from {self.out / MODEL_NAME}")
+            self.bring_up()
+            self.brake()
+            for k in range(done + 1, total + 1):
+                rng = np.random.default_rng([self.seed, k])
+                st = self.episode(k, model, rng)
+                log_s, log_a, log_s2, log_r = st.pop("log")
+                restart = self.cfg.task.terminal_model == "restart"
+                model.merge(log_s, log_a, log_s2, log_r, st["n"], self.terminal, restart)
+                info: dict = {}
+
+                def work():
+                    info.update(model.policy_iteration(self.cfg.learner.gamma, self.cfg.learner.evaluation,
+                                                       self.cfg.learner.tol, self.cfg.learner.max_policy_iterations))
+
+                th = threading.Thread(target=work, name="policy-iteration")
+                th.start()
+                try:
+                    brake = self.brake()
+                finally:
+                    th.join()
+                self.save(model, k)
+                st.update({"pi_iterations": info.get("iterations"), "pi_seconds": info.get("seconds"),
+                           "brake_seconds": brake["seconds"]})
+                self._write({"type": "episode", **{key: (_r(v, 6) if isinstance(v, float) else v) for key, v in st.items()}})
+                self.log.sync()
+                results.append(st)
+                if on_episode:
+                    on_episode(st)
+            self._write({"type": "done", "episodes": total})
+        except (Interrupted, OverrunError, RigStop, *DEVICE_ERRORS) as e:
+            reason = f"interrupted by {e}" if isinstance(e, Interrupted) else str(e)
+            self.safe_stop(reason)
+            raise RigStop(reason) from None
+        except BaseException as e:
+            self.safe_stop(f"{type(e).__name__}: {e}")
+            raise
+        finally:
+            for sig, h in old.items():
+                signal.signal(sig, h)
+            if self.log is not None:
+                self.log.close()
+        return results
+
+    def safe_stop(self, reason: str):
+        """Servo to neutral (if it still answers), a stop line, the log synced."""
+        ok = True
+        try:
+            self.servo.neutral()
+        except Exception:
+            ok = False
+        self._write({"type": "stop", "t": _r(self.clock.now()), "reason": reason, "servo_neutral": ok})
+        if self.log is not None:
+            self.log.sync()

@@ -1,0 +1,110 @@
+"""The digital twin: the rig plant behind fake devices, driven by the same runtime as the rig.
+
+Physics: :class:`acrolearn.closedloop.Plant` on the learn config's ``rig`` plant (Table
+"Parameters of the physical setup") under the ``physical`` actuator, stepped every
+``twin.physics_dt`` (the IMU period) with the servo's own limits: cruise speed
+``servo.speed_dps`` (the actuator's angle step per physics step is speed x physics_dt, so its
+rate limit is the servo's speed) and acceleration limit ``servo.accel_limit`` (the
+trapezoidal profile).  No second copy of the physics: every step is ``Plant.step``.
+
+Chain: the runtime's :class:`acrolearn.rig.servo.Servo` writes a pulse to a fake backend
+(``twin.servo_backend``); each physics step the twin reads the pulse back *from the fake
+hardware*, converts it to an angle with the servo map, and applies it after
+``twin.latency_s``.  The IMU is :class:`acrolearn.rig.fakes.FakeMPU6050Bus`, whose samples
+come from :meth:`Twin.sensor_state` (the plant advanced to the read's time).  Time is the
+clock's: a :class:`~acrolearn.rig.devices.SimClock` runs as fast as the CPU allows, a
+monotonic clock in real time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+from ..closedloop import Plant
+from .estimation import wrap_pi
+from .fakes import FakeMPU6050Bus, fake_servo_backend
+from .servo import Servo
+
+
+def physics_config(rs, cfg):
+    """The learn config with the twin's physics step and the servo's speed and acceleration."""
+    dt = rs.twin.physics_dt
+    return cfg.with_overrides({
+        "run.dt": dt,
+        "run.substeps": 1,
+        "actuator.model": "physical",
+        "actuator.angle_step_deg": rs.servo.speed_dps * dt,
+        "actuator.accel_limit": rs.servo.accel_limit,
+    })
+
+
+class Twin:
+    def __init__(self, rs, cfg, clock, tmpdir=None):
+        self.rs = rs
+        self.cfg = cfg
+        self.clock = clock
+        self.pcfg = physics_config(rs, cfg)
+        self.plant = Plant(self.pcfg)
+        self.dt = self.plant.dt
+        backend, self.probe = fake_servo_backend(rs.servo, rs.twin.servo_backend, tmpdir)
+        self.servo = Servo(backend, rs.servo)
+        self.bus = FakeMPU6050Bus(self.sensor_state, rs.imu, rs.twin, clock=clock.now,
+                                  g=cfg.plant_params.g, advance=getattr(clock, "advance", None),
+                                  rng=np.random.default_rng(rs.twin.seed))
+        self.reset(math.radians(rs.twin.start_theta_deg), 0.0)
+
+    def reset(self, theta: float, theta_d: float = 0.0, u: float | None = None):
+        """Put link 1 at (theta, theta_d), the elbow at ``u`` (neutral), at the clock's time."""
+        self.plant.reset(theta, theta_d, self.servo.map.neutral if u is None else u)
+        self.theta_u = float(theta)  # unwrapped true angle
+        self.theta_dd = 0.0
+        self.t = self.clock.now()
+        self.active = self.plant.u  # setpoint the servo is executing
+        self.seen = None  # last pulse read from the fake hardware
+        self.queue: deque = deque()
+        self.work = 0.0  # J, servo work since the last power_since()
+        self.work_t = 0.0
+        self.held = False  # True: a hand holds link 1 still (time passes, the plant does not move)
+
+    # -- physics -----------------------------------------------------------------------
+    def advance_to(self, t: float):
+        """Step the plant while a whole physics step fits before ``t``."""
+        lat = self.rs.twin.latency_s
+        while self.t + self.dt <= t + 1e-9:
+            p = self.probe()
+            if p is not None and p != self.seen:
+                self.seen = p
+                self.queue.append((self.t + lat, self.servo.map.angle(p)))
+            while self.queue and self.queue[0][0] <= self.t + 1e-9:
+                self.active = self.queue.popleft()[1]
+            if self.held:
+                self.theta_dd = 0.0
+                self.t += self.dt
+                continue
+            th0, om0 = self.plant.theta, self.plant.theta_d
+            rec = self.plant.step(self.active)
+            self.theta_u += wrap_pi(rec["theta"] - th0)
+            self.theta_dd = (rec["theta_d"] - om0) / self.dt
+            self.work += rec["power"] * self.dt
+            self.work_t += self.dt
+            self.t += self.dt
+
+    def sensor_state(self, t: float):
+        """(theta, theta_d, theta_dd) at time ``t``: what the fake IMU measures."""
+        self.advance_to(t)
+        return self.theta_u, self.plant.theta_d, self.theta_dd
+
+    def truth(self) -> dict:
+        p = self.plant
+        return {"t": self.t, "theta": self.theta_u, "theta_d": p.theta_d, "u": p.u, "u_d": p.u_d,
+                "setpoint": self.active}
+
+    def power_since(self) -> float:
+        """Mean servo power M_u u_d [W] since the last call (the plant's per-step ``power``)."""
+        w = self.work / self.work_t if self.work_t > 0 else 0.0
+        self.work = 0.0
+        self.work_t = 0.0
+        return w

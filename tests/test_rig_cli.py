@@ -1,0 +1,116 @@
+"""`acrolearn rig check|calibrate|learn`: exit codes, one-line errors, the twin end to end, CPython without numba."""
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from acrolearn.rig.cli import add_rig_parser, main
+
+SHORT = ["--set", "learn.set.run.episode_seconds=4.0", "--set", "learn.set.task.metric_after_s=2.0"]
+
+
+def run(argv, capsys):
+    code = main(argv)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_check_twin_passes_everything(capsys):
+    code, out, err = run(["rig", "check", "--device", "twin", "--json"], capsys)
+    assert code == 0, err
+    r = json.loads(out)
+    names = [i["name"] for i in r["items"]]
+    assert names == ["imu found", "imu configured", "gyro bias and noise", "accelerometer at rest", "sample rate",
+                     "servo sweep"]
+    assert r["ok"] and all(i["ok"] and i["fix"] == "" for i in r["items"])
+
+
+def test_check_reports_what_to_fix(capsys, tmp_path):
+    cfg = tmp_path / "rig.toml"
+    cfg.write_text("[imu]\nwho_am_i = [0x70]\n")  # expects an MPU-6500: the twin's chip says 0x68
+    code, out, err = run(["rig", "check", "--device", "twin", "--config", str(cfg)], capsys)
+    assert code == 1
+    assert "[FAIL] imu found: WHO_AM_I = 0x68" in out and "fix: expected 0x70" in out
+    code, out, err = run(["rig", "check", "--device", "twin", "--set", "twin.imu_bus_error_rate=0.05",
+                          "--set", "imu.i2c_retries=4"], capsys)
+    assert code == 1 and "[FAIL] sample rate" in out and "I2C errors" in out
+
+
+@pytest.mark.parametrize("argv,msg", [
+    (["rig", "check", "--set", "imu.gyro_range_dps=300"], "imu.gyro_range_dps: must be one of 250, 500, 1000, 2000"),
+    (["rig", "check", "--set", "servo.backend=rpio"], "servo.backend: must be one of pigpio, rpi-hardware-pwm"),
+    (["rig", "check", "--set", "imu.nope=1"], "imu.nope: unknown setting"),
+    (["rig", "learn", "--out", "x", "--set", "learn.set.learner.gamma=1.5"], "learner.gamma: must satisfy"),
+    (["rig", "learn", "--out", "x", "--episodes", "0"], "--episodes: must be an integer >= 1"),
+    (["rig", "check", "--device", "arduino"], "argument --device: invalid choice"),
+    (["rig", "check", "--config", "/nonexistent/rig.toml"], "--config: cannot read"),
+    (["rig", "check", "--device", "pi", "--realtime"], "--realtime: only for --device twin"),
+])
+def test_bad_input_one_line_exit_2(argv, msg, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, out, err = run(argv, capsys)
+    assert code == 2 and msg in err and err.count("\n") == 1
+    assert not (tmp_path / "x").exists()
+
+
+def test_pi_device_not_answering_exit_1(capsys):
+    code, out, err = run(["rig", "check", "--device", "pi"], capsys)
+    assert code == 1 and err.startswith("acrolearn: error: imu:") and err.count("\n") == 1
+
+
+def test_learn_on_the_twin_prints_episodes_and_resumes(capsys, tmp_path):
+    out_dir = tmp_path / "run"
+    code, out, err = run(["rig", "learn", "--device", "twin", "--episodes", "2", "--out", str(out_dir), *SHORT], capsys)
+    assert code == 0, err
+    lines = [ln for ln in out.splitlines() if ln.startswith("episode")]
+    assert len(lines) == 2 and "swing-up [0,2] s" in lines[0] and "hold" in lines[0] and "mean H~" in lines[0]
+    code, out, err = run(["rig", "learn", "--episodes", "3", "--out", str(out_dir), "--json", *SHORT], capsys)
+    assert code == 0
+    r = json.loads(out)
+    assert r["episodes_run"] == 1 and r["episodes"][0]["episode"] == 3 and "resuming after episode 2" in err
+    code, out, err = run(["rig", "learn", "--episodes", "3", "--out", str(out_dir), *SHORT], capsys)
+    assert code == 0 and "already holds 3 episodes" in out
+
+
+def test_calibrate_on_the_twin(capsys, tmp_path):
+    code, out, err = run(["rig", "calibrate", "--device", "twin", "--seconds", "8", "--json", "--out", str(tmp_path)],
+                         capsys)
+    assert code == 0, err
+    r = json.loads(out)
+    assert r["c_exp"] == pytest.approx(r["c_model_small_swing"], rel=5e-3) and r["paper_c_exp"] == 7.06
+    assert (tmp_path / "swing.csv").read_text().startswith("t,theta,theta_d,true_theta,true_theta_d\n")
+    code, out, err = run(["rig", "calibrate", "--set", "calibration.start_deg=2"], capsys)
+    assert code == 1 and "calibration: no swing" in err
+
+
+def test_hooks_into_the_main_parser():
+    from acrolearn.cli import UsageError, _Parser
+
+    p = _Parser(prog="acrolearn")
+    sub = p.add_subparsers(dest="cmd", parser_class=_Parser)
+    add_rig_parser(sub, _Parser)
+    args = p.parse_args(["rig", "learn", "--device", "twin", "--out", "d", "--episodes", "5"])
+    assert args.func.__name__ == "cmd_learn" and args.episodes == 5
+    with pytest.raises(UsageError):
+        p.parse_args(["rig", "learn", "--device", "twin"])  # --out is required
+
+
+def test_runtime_runs_on_cpython_without_numba(tmp_path):
+    """The Pi's runtime: numba absent (its import fails), everything runs as plain Python."""
+    code = (
+        "import sys; sys.modules['numba'] = None\n"
+        "import acrolearn._jit as j; assert not j.NUMBA_AVAILABLE and not j.JIT_ENABLED\n"
+        "from acrolearn.rig.cli import main\n"
+        f"sys.exit(main(['rig', 'learn', '--device', 'twin', '--episodes', '1', '--out', {str(tmp_path / 'r')!r},"
+        " '--set', 'learn.set.run.episode_seconds=2.0', '--set', 'learn.set.task.metric_after_s=1.0']))\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")}
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env)
+    assert p.returncode == 0, p.stderr
+    assert "episode   1:" in p.stdout
+    assert (tmp_path / "r" / "model.npz").exists()

@@ -95,3 +95,20 @@ def test_learning_curve_columns_are_consistent():
     np.testing.assert_allclose(e["mean_reward"], (e["mean_reward_after"] * (n - half) + e["mean_reward_before"] * half) / n)
     assert e["episode"].tolist() == [1, 2, 3, 4]
     assert set(r.recordings) == {1, 4}
+
+
+def test_an_episode_in_pieces_equals_one_piece(monkeypatch):
+    """Pieces of 256 steps (the kernel re-anchors its sin/cos every 256) change nothing."""
+    from acrolearn import engine
+
+    cfg = small_cfg(**{"run.episode_seconds": 13.37, "task.terminal_penalty": -100.0})
+    whole = train_batch(cfg, [0, 1])
+    monkeypatch.setattr(engine, "CHUNK", 256)
+    pieces = train_batch(cfg, [0, 1])
+    for a, b in zip(whole, pieces):
+        np.testing.assert_array_equal(a.episodes["mean_reward"], b.episodes["mean_reward"])
+        np.testing.assert_array_equal(a.episodes["grid_exits"], b.episodes["grid_exits"])
+        np.testing.assert_array_equal(a.model.cnt, b.model.cnt)
+        np.testing.assert_array_equal(a.model.v, b.model.v)
+        for ep in a.recordings:
+            np.testing.assert_array_equal(a.recordings[ep], b.recordings[ep])

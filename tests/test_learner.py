@@ -188,3 +188,21 @@ def test_low_rank_update_matches_a_dense_solve():
     m.merge(np.array([0]), np.array([0]), np.array([1]), np.array([-1.0]), 1, terminal=m.n_states - 1, restart=True)
     m.evaluate(gamma, "exact")
     np.testing.assert_allclose(m.v, dense_evaluation(m, gamma), rtol=1e-10, atol=1e-8)
+
+
+def test_merge_in_pieces_equals_one_merge():
+    rng = np.random.default_rng(11)
+    n, ns = 3000, 12
+    s = rng.integers(0, ns - 1, n)
+    s2 = np.where(rng.uniform(size=n) < 0.1, ns - 1, rng.integers(0, ns - 1, n))
+    s[1:][s2[:-1] == ns - 1] = 3  # the restart state follows every exit
+    a = rng.integers(0, 2, n)
+    r = -rng.uniform(0, 1, n)
+    one = TabularModel(ns, 2, slots=2)
+    one.merge(s, a, s2, r, n, terminal=ns - 1, restart=True)
+    two = TabularModel(ns, 2, slots=2)
+    cut = int(np.flatnonzero(s2 == ns - 1)[5]) + 1  # a piece that ends with an exit
+    two.merge(s[:cut], a[:cut], s2[:cut], r[:cut], cut, terminal=ns - 1, restart=True, next_state=int(s[cut]))
+    two.merge(s[cut:], a[cut:], s2[cut:], r[cut:], n - cut, terminal=ns - 1, restart=True)
+    for k in ("succ", "cnt", "nk", "nsa", "rsum"):
+        np.testing.assert_array_equal(getattr(one, k), getattr(two, k), err_msg=k)

@@ -42,17 +42,37 @@ ST_SUM_E_AFTER = 10
 STATS_SIZE = 11
 
 REC_FIELDS = ("t", "theta", "theta_d", "u", "energy", "reward")
+CHUNK = 4096  # steps per piece of an episode (a multiple of 256, see run_steps)
 _U32 = 2.0**-32
 
 
-@njit(error_model="numpy")
+@njit
 def run_episodes(P, A, G, T, actions, policies, eps, states, raw, n_steps,
                  log_s, log_a, log_s2, log_r, rec_every, rec, stats):
-    """One episode of ``n_steps`` control steps for each of B independent runs, in lockstep.
+    """One whole episode of ``n_steps`` steps for each run of the batch: :func:`run_steps`
+    from step 0 with the statistics reset.  Returns the number of records."""
+    for b in range(states.shape[0]):
+        for k in range(STATS_SIZE):
+            stats[b, k] = 0.0
+        stats[b, ST_MAX_E] = -1e300
+    return run_steps(P, A, G, T, actions, policies, eps, states, raw, 0, n_steps,
+                     log_s, log_a, log_s2, log_r, rec_every, rec, 0, stats)
+
+
+@njit(error_model="numpy")
+def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
+              log_s, log_a, log_s2, log_r, rec_every, rec, nrec, stats):
+    """Control steps ``t0 .. t1-1`` of an episode for each of B independent runs, in lockstep.
+
+    Steps are counted from the episode's start (``t0`` a multiple of 256, see below);
+    ``raw``, the ``log_*`` arrays are indexed from ``t0`` (``raw[b, (t - t0) >> 1]``,
+    ``log_s[b, t - t0]``), records continue at ``nrec``, and ``stats`` accumulates (the
+    caller resets it at the episode's start; ``ST_MAX_E`` holds the running maximum).  An
+    episode run in pieces gives exactly the results of one call for the whole episode.
 
     Run b acts greedily on ``policies[b]`` except with probability ``eps``.  ``states[b]`` =
     [theta, theta_d, u, u_d, setpoint] is read and written back.  ``raw[b]`` holds
-    ``ceil(n_steps/2)`` raw 64-bit draws of run b's generator; each gives two 32-bit
+    ``ceil((t1 - t0)/2)`` raw 64-bit draws of run b's generator; each gives two 32-bit
     uniforms, one per step (a uniform below eps also picks the random action).
     Transitions go to ``log_*[b]``; every ``rec_every``-th step (0: none) to ``rec[b]``.
 
@@ -93,7 +113,7 @@ def run_episodes(P, A, G, T, actions, policies, eps, states, raw, n_steps,
     ae = np.empty(B)
     fast = np.zeros(B, dtype=np.bool_)
     s = np.empty(B, dtype=np.int64)
-    max_e = np.full(B, -1e300)
+    max_e = np.empty(B)
     for b in range(B):
         th[b] = states[b, 0]
         om[b] = states[b, 1]
@@ -101,17 +121,16 @@ def run_episodes(P, A, G, T, actions, policies, eps, states, raw, n_steps,
         w[b] = states[b, 3]
         c[b] = states[b, 4]
         s[b] = state_index(th[b], om[b], G)
-        for k in range(STATS_SIZE):
-            stats[b, k] = 0.0
-    nrec = 0
-    for t in range(n_steps):
+        max_e[b] = stats[b, ST_MAX_E]
+    for t in range(t0, t1):
+        i = t - t0
         anchor = (t & 255) == 0
         # -- decide: action, setpoint, which integration path ----------------
         for b in range(B):
             if anchor:
                 st[b], ct[b] = sincos(th[b])
                 su[b], cu[b] = sincos(u[b])
-            x = raw[b, t >> 1]
+            x = raw[b, i >> 1]
             if t & 1:
                 bits = x & mask
             else:
@@ -124,7 +143,7 @@ def run_episodes(P, A, G, T, actions, policies, eps, states, raw, n_steps,
                 stats[b, ST_EXPLORED] += 1.0
             else:
                 ai = policies[b, s[b]]
-            log_a[b, t] = ai
+            log_a[b, i] = ai
             cb = apply_action(actions[ai], c[b], A)
             c[b] = cb
             e = cb - u[b]
@@ -182,9 +201,9 @@ def run_episodes(P, A, G, T, actions, policies, eps, states, raw, n_steps,
             if s2 == terminal:
                 r = T[PENALTY]
                 stats[b, ST_EXITS] += 1.0
-            log_s[b, t] = s[b]
-            log_s2[b, t] = s2
-            log_r[b, t] = r
+            log_s[b, i] = s[b]
+            log_s2[b, i] = s2
+            log_r[b, i] = r
             stats[b, ST_SUM_R] += r
             stats[b, ST_SUM_E] += e
             stats[b, ST_SUM_ABS_OM] += abs(om[b])
@@ -304,11 +323,12 @@ def train_batch(cfg: Config, runs: list[int], progress=None) -> list[RunResult]:
     order = solver_order(cfg.grid.n_theta, cfg.grid.n_thetad)
     models = [TabularModel(c.n_states, n_actions, cfg.learner.successor_slots, order) for _ in runs]
     policies = np.zeros((B, c.n_states), dtype=np.int64)
-    log_s = np.empty((B, n_steps), dtype=np.int64)
-    log_a = np.empty((B, n_steps), dtype=np.int64)
-    log_s2 = np.empty((B, n_steps), dtype=np.int64)
-    log_r = np.empty((B, n_steps), dtype=np.float64)
-    raw = np.empty((B, (n_steps + 1) // 2), dtype=np.uint64)
+    # an episode runs in pieces of CHUNK steps, each merged into the counts after the next
+    # one has run (two log buffers), so that the logs stay in the cache
+    C = min(CHUNK, n_steps)
+    logs = [(np.empty((B, C), dtype=np.int64), np.empty((B, C), dtype=np.int64),
+             np.empty((B, C), dtype=np.int64), np.empty((B, C), dtype=np.float64)) for _ in range(2)]
+    raw = np.empty((B, (C + 1) // 2), dtype=np.uint64)
     rec_every = cfg.run.record_every
     rec_buf = np.empty((B, n_steps // rec_every + 1, len(REC_FIELDS)))
     empty_rec = np.empty((B, 0, len(REC_FIELDS)))
@@ -325,29 +345,53 @@ def train_batch(cfg: Config, runs: list[int], progress=None) -> list[RunResult]:
     pi_t = np.zeros(B)
     n_after = max(n_steps - int(c.T[AFTER_STEP]), 0)
     nb = n_steps - n_after
+
+    def merge_piece(logs_k, n, nxt):
+        """Merge a piece of n transitions into every run's counts; nxt: the states logged next."""
+        ls, la, ls2, lr = logs_k
+        out = np.empty(B)
+        for b, model in enumerate(models):
+            ta = time.perf_counter()
+            model.merge(ls[b], la[b], ls2[b], lr[b], n, terminal, restart, -1 if nxt is None else int(nxt[b]))
+            out[b] = time.perf_counter() - ta
+        return out
+
     for ep in range(E):
-        t0 = time.perf_counter()
         for b, rng in enumerate(rngs):
             th0 = (2.0 * rng.random() - 1.0) * c.T[START_TH]
             states[b] = (wrap_angle(th0), 0.0, c.A[USTART], 0.0, c.A[USTART])
-            raw[b] = rng.bit_generator.random_raw(raw.shape[1])
+        stats[:] = 0.0
+        stats[:, ST_MAX_E] = -1e300
         rec_on = (ep + 1) in record
-        nrec = run_episodes(c.P, c.A, c.G, c.T, c.actions, policies, cfg.learner.epsilon, states, raw, n_steps,
-                            log_s, log_a, log_s2, log_r, rec_every if rec_on else 0,
-                            rec_buf if rec_on else empty_rec, stats)
-        t1 = time.perf_counter()
-        kern += t1 - t0
+        nrec = 0
+        ep_kern = 0.0
+        ep_merge = np.zeros(B)
+        pending = None  # (log buffers, length) of the piece waiting to be merged
+        for k, p0 in enumerate(range(0, n_steps, C)):
+            p1 = min(p0 + C, n_steps)
+            tk = time.perf_counter()
+            nr = (p1 - p0 + 1) // 2
+            for b, rng in enumerate(rngs):
+                raw[b, :nr] = rng.bit_generator.random_raw(nr)
+            cur = logs[k % 2]
+            nrec = run_steps(c.P, c.A, c.G, c.T, c.actions, policies, cfg.learner.epsilon, states, raw, p0, p1,
+                             *cur, rec_every if rec_on else 0, rec_buf if rec_on else empty_rec, nrec, stats)
+            ep_kern += time.perf_counter() - tk
+            if pending is not None:
+                ep_merge += merge_piece(pending[0], pending[1], cur[0][:, 0])
+            pending = (cur, p1 - p0)
+        ep_merge += merge_piece(pending[0], pending[1], None)
+        kern += ep_kern
         for b, model in enumerate(models):
             ta = time.perf_counter()
             if rec_on:
                 recordings[b][ep + 1] = rec_buf[b, :nrec].copy()
-            model.merge(log_s[b], log_a[b], log_s2[b], log_r[b], n_steps, terminal, restart)
             tb = time.perf_counter()
             pi = model.policy_iteration(cfg.learner.gamma, cfg.learner.evaluation, cfg.learner.tol,
                                         cfg.learner.max_policy_iterations)
             policies[b] = model.policy
             tc = time.perf_counter()
-            merge_t[b] += tb - ta
+            merge_t[b] += ep_merge[b] + (tb - ta)
             pi_t[b] += tc - tb
             st = stats[b]
             col = cols[b]
@@ -364,7 +408,7 @@ def train_batch(cfg: Config, runs: list[int], progress=None) -> list[RunResult]:
             col["explored"][ep] = st[ST_EXPLORED]
             col["pi_iterations"][ep] = pi["iterations"]
             col["pi_seconds"][ep] = pi["seconds"]
-            col["episode_seconds_wall"][ep] = (t1 - t0) / B + (tc - ta)
+            col["episode_seconds_wall"][ep] = ep_kern / B + ep_merge[b] + (tc - ta)
         if progress is not None:
             for r in runs:
                 progress(r, ep + 1)

@@ -39,11 +39,13 @@ def _grow(succ, cnt, width):
 
 
 @njit
-def merge_log(succ, cnt, nk, nsa, rsum, log_s, log_a, log_s2, log_r, start, n, n_actions, terminal, restart):
+def merge_log(succ, cnt, nk, nsa, rsum, log_s, log_a, log_s2, log_r, start, n, n_actions, terminal, restart,
+              next_state=-1):
     """Fold transitions ``start..n-1`` of an episode's log into the counts.
 
     With ``restart`` the terminal state's successor is the state the plant restarted in
-    (the next logged state), recorded for every action, with reward 0.  Returns -1 when
+    (the next logged state; after the last one, ``next_state`` if >= 0, which lets an
+    episode be merged in pieces), recorded for every action, with reward 0.  Returns -1 when
     done, or the index of the first transition whose successor row is full (the caller
     widens the rows and calls again from there).  A transition equal to the previous one
     (most are: a cell spans many steps) reuses its slot without a search.
@@ -67,9 +69,10 @@ def merge_log(succ, cnt, nk, nsa, rsum, log_s, log_a, log_s2, log_r, start, n, n
             j += 1
         if j == m and m == width:
             return i
-        rs = restart and s2 == terminal and i + 1 < n
+        rs = restart and s2 == terminal and (i + 1 < n or next_state >= 0)
+        nxt = -1
         if rs:
-            nxt = log_s[i + 1]
+            nxt = log_s[i + 1] if i + 1 < n else next_state
             ok = True
             for a in range(n_actions):
                 ta = terminal * n_actions + a
@@ -95,7 +98,6 @@ def merge_log(succ, cnt, nk, nsa, rsum, log_s, log_a, log_s2, log_r, start, n, n
         last_s2 = s2
         last_j = j
         if rs:
-            nxt = log_s[i + 1]
             for a in range(n_actions):
                 ta = terminal * n_actions + a
                 mt = nk[ta]
@@ -519,13 +521,17 @@ class TabularModel:
         self._q = np.zeros((self.n_states, self.n_actions))
 
     # -- learning ------------------------------------------------------------
-    def merge(self, log_s, log_a, log_s2, log_r, n: int, terminal: int, restart: bool):
-        """Fold an episode's transition log into the counts, widening rows as needed."""
+    def merge(self, log_s, log_a, log_s2, log_r, n: int, terminal: int, restart: bool, next_state: int = -1):
+        """Fold an episode's transition log into the counts, widening rows as needed.
+
+        ``next_state``: the state logged after the last of these ``n`` transitions when
+        the episode goes on (a log merged in pieces), else -1.
+        """
         self._version += 1
         i = 0
         while True:
             i = merge_log(self.succ, self.cnt, self.nk, self.nsa, self.rsum, log_s, log_a, log_s2, log_r,
-                          i, n, self.n_actions, terminal, restart)
+                          i, n, self.n_actions, terminal, restart, next_state)
             if i < 0:
                 return
             self.succ, self.cnt = _grow(self.succ, self.cnt, 2 * self.succ.shape[1])

@@ -54,7 +54,7 @@ def test_model_file_from_another_grid_is_refused(tmp_path):
     out = tmp_path / "c8"
     assert main(["train", "--preset", "case8", "--episodes", "1", "--episode-seconds", "2", "--runs", "1",
                  "--quiet", "--out", str(out)]) == 0
-    with pytest.raises(ConfigError, match="n_states"):
+    with pytest.raises(ConfigError, match="was learned with n_theta = 18"):
         load_model(out / "models" / "run-000.npz", expect=load_preset("ico"))
     with np.load(out / "models" / "run-000.npz", allow_pickle=False) as z:
         assert "config_toml" in z.files

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import Config, ConfigError
+from .encoder import n_states as encoded_states
 from .engine import EPISODE_COLUMNS, REC_FIELDS, RunResult
 from .learner import TabularModel
 from .provenance import provenance
@@ -63,14 +64,21 @@ def model_meta(cfg: Config) -> dict:
     g = cfg.grid
     return {
         "format": MODEL_FORMAT,
-        "n_states": g.n_states,
+        "n_states": encoded_states(cfg),
         "n_theta": g.n_theta,
         "n_thetad": g.n_thetad,
         "dtheta_deg": g.dtheta_deg,
         "dthetad": g.dthetad,
         "thetad_max": g.thetad_max,
         "actions": list(cfg.actuator.actions),
+        "elbow_cells": cfg.learner.elbow_cells,
+        "elbow_memory": cfg.learner.elbow_memory,
+        "hold_steps": cfg.learner.hold_steps,
     }
+
+
+# encoder fields of model files written before the general learner existed
+_MODEL_META_DEFAULTS = {"elbow_cells": 1, "elbow_memory": "none", "hold_steps": 1}
 
 
 def save_model(path: Path, model: TabularModel, cfg: Config, extra: dict | None = None):
@@ -101,8 +109,9 @@ def load_model(path: Path, expect: Config | None = None) -> tuple[TabularModel, 
         raise ConfigError(f"policy: {path} has format {meta.get('format')!r}, expected {MODEL_FORMAT!r}")
     if expect is not None:
         want = model_meta(expect)
-        for k in ("n_states", "n_theta", "n_thetad", "dtheta_deg", "dthetad", "thetad_max", "actions"):
-            if want[k] != meta[k]:
+        for k in ("n_theta", "n_thetad", "dtheta_deg", "dthetad", "thetad_max", "actions", "elbow_cells",
+                  "elbow_memory", "hold_steps", "n_states"):
+            if want[k] != meta.get(k, _MODEL_META_DEFAULTS.get(k)):
                 raise ConfigError(f"policy: {path} was learned with {k} = {meta[k]!r}, but the config has {want[k]!r}")
     model = TabularModel.from_arrays(meta["n_states"], len(meta["actions"]), arrs)
     return model, cfg, meta

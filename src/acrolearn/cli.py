@@ -596,6 +596,86 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def cmd_evaluate(args) -> int:
+    import numpy as np
+
+    from .controllers import TabularPolicy, evaluate
+
+    if args.seconds <= 0 or args.runs < 1:
+        return _err("--seconds: must be > 0; --runs: must be >= 1", 2)
+    try:
+        pol = TabularPolicy.from_file(args.policy)
+        cfg = pol.cfg
+        if args.set:
+            cfg = cfg.with_overrides(_overrides(args.set))
+            pol = TabularPolicy(pol.policy, cfg)
+    except ConfigError as e:
+        return _err(str(e), 2)
+    rows = [evaluate(pol, cfg, args.seconds, np.random.default_rng(s), last_seconds=args.last_seconds)
+            for s in range(args.runs)]
+    out = {"policy": str(args.policy), "config": cfg.name, "actuator": cfg.actuator.model, "runs": args.runs,
+           "seconds": args.seconds, "last_seconds": rows[0]["last_seconds"]}
+    for k in ("score", "rms", "grid_exits"):
+        vals = np.array([r[k] for r in rows], dtype=float)
+        out[k] = float(vals.mean())
+        out[k + "_std"] = float(vals.std())
+    out["per_start"] = rows
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"greedy score (mean reward per step, last {out['last_seconds']:g} s): {out['score']:.4f} ± "
+              f"{out['score_std']:.4f}; RMS {out['rms']:.4f}; grid exits {out['grid_exits']:.1f} "
+              f"({args.runs} starts)")
+    return 0
+
+
+def cmd_robustness(args) -> int:
+    from .artifacts import OutputError, finish_out, prepare_out
+    from .provenance import provenance
+    from .robustness import PERTURBATIONS, default_controllers, figures, run
+
+    try:
+        for p in args.perturbation or []:
+            if p not in PERTURBATIONS:
+                raise ConfigError(f"--perturbation: unknown perturbation {p!r}; allowed: {', '.join(PERTURBATIONS)}")
+        if args.seeds < 1 or args.seconds <= 0:
+            raise ConfigError("--seeds: must be >= 1; --seconds: must be > 0")
+        ov = {}
+        if args.train_episodes:
+            ov["run.episodes"] = args.train_episodes
+        stage = prepare_out(Path(args.out), overwrite=args.overwrite) if args.out else None
+        ctrls = default_controllers(args.paper_policy, args.physical_policy, overrides=ov, workers=args.workers)
+    except (ConfigError, OutputError) as e:
+        return _err(str(e), 2)
+    store, code = _open_store(args.db, stage)
+    if code is not None:
+        return code
+    res = run(ctrls, args.perturbation, seeds=args.seeds, seconds=args.seconds,
+              last_seconds=min(args.last_seconds, args.seconds), workers=args.workers)
+    summary = {**provenance(), "seeds": args.seeds, "seconds": args.seconds, "last_seconds": res["last_seconds"],
+               "scores": res["scores"]}
+    try:
+        if store is not None:
+            with store:
+                store.write_robustness(res)
+        if stage is not None:
+            summary["figures"] = figures(res, stage)
+            (stage / "robustness.json").write_text(json.dumps({**summary, "std": res["std"], "rows": res["rows"]},
+                                                              indent=1) + "\n")
+            finish_out(stage, Path(args.out))
+    except Exception as e:  # disk full, database locked
+        _cleanup(stage)
+        return _err(f"writing results failed: {str(e).splitlines()[0]}", 1)
+    if args.json:
+        print(json.dumps(res["scores"]))
+    else:
+        for label, per in res["scores"].items():
+            print(label)
+            for p, levels in per.items():
+                print(f"  {p:6s} " + "  ".join(f"{k}: {v:.3f}" for k, v in levels.items()))
+    return 0
+
+
 def cmd_tune(args) -> int:
     from .compare import tune
 
@@ -831,6 +911,30 @@ def make_parser() -> argparse.ArgumentParser:
     sm.add_argument("--overwrite", action="store_true")
     sm.add_argument("--json", action="store_true")
     sm.set_defaults(func=cmd_simulate)
+
+    ev = sub.add_parser("evaluate", help="greedy evaluation of a learned policy (no exploration)")
+    ev.add_argument("--policy", required=True, help="MODEL.npz of a training")
+    ev.add_argument("--seconds", type=float, default=1000.0)
+    ev.add_argument("--last-seconds", type=float, default=300.0, help="the scored window at the end [s]")
+    ev.add_argument("--runs", type=int, default=3, help="start seeds 0..N-1 (theta from the start distribution)")
+    ev.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE", help="evaluate on a changed plant")
+    ev.add_argument("--json", action="store_true")
+    ev.set_defaults(func=cmd_evaluate)
+
+    rb = sub.add_parser("robustness", help="every controller under plant changes it was not trained for")
+    rb.add_argument("--perturbation", action="append", help="only these (m2, d1, noise, delay, servo)")
+    rb.add_argument("--paper-policy", help="MODEL.npz of the paper's learner (default: train one)")
+    rb.add_argument("--physical-policy", help="MODEL.npz of the new learner (default: train one)")
+    rb.add_argument("--train-episodes", type=int, help="episodes when a learner is trained here")
+    rb.add_argument("--seeds", type=int, default=3)
+    rb.add_argument("--seconds", type=float, default=600.0)
+    rb.add_argument("--last-seconds", type=float, default=300.0)
+    rb.add_argument("--out")
+    rb.add_argument("--overwrite", action="store_true")
+    rb.add_argument("--db")
+    rb.add_argument("--workers", type=int)
+    rb.add_argument("--json", action="store_true")
+    rb.set_defaults(func=cmd_robustness)
 
     tu = sub.add_parser("tune", help="grid-search the gains of a classical controller (presets/controllers.toml)")
     tu.add_argument("--controller", required=True, choices=["smc", "pumping"])

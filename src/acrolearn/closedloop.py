@@ -84,6 +84,18 @@ class Plant:
             om = math.sqrt(max(2 * (e - coeff * (1 - math.cos(th))), 0.0))
         return self.reset(th, om)
 
+    def restart_after_exit(self):
+        """The in-episode restart after leaving the grid (as in training): link 1 at rest at
+        theta = 0, the elbow keeps its angle and setpoint and stops."""
+        self.theta = 0.0
+        self.theta_d = 0.0
+        self.u_d = 0.0
+
+    @property
+    def terminal(self) -> int:
+        """The grid's terminal state index."""
+        return int(self.G[5])
+
     def observe(self) -> Observation:
         e, _ = energy_and_reward(self.theta_d, math.cos(self.theta), self.T)
         return Observation(self.t, self.theta, self.theta_d, self.u, self.u_d, self.c, e)

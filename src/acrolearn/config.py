@@ -327,6 +327,15 @@ class LearnerParams:
     the paper's literal description); max_policy_iterations bounds the improvement loop
     after each episode; successor_slots is the initial width of the sparse successor list
     (it grows when a state-action pair sees more successors).
+
+    The general learner ("Beyond the paper"; all off by default, which is the paper's
+    learner): elbow_cells N >= 1 adds the elbow angle u in N equal cells of
+    [u_min, u_max] to the state (1: not in the state); elbow_memory adds the sign of the
+    last elbow motion (``direction``) or the last action (``last_action``) to the state
+    (``none``: neither); hold_steps k >= 1 holds each decision for k control steps (one
+    transition = k steps, its reward the discounted sum of theirs, discounted by gamma^k
+    to the next decision); epsilon_decay >= 0 makes the exploration probability
+    epsilon / (1 + epsilon_decay * episode) (0: constant, the paper's).
     """
 
     gamma: float = 0.999
@@ -335,6 +344,10 @@ class LearnerParams:
     tol: float = 1e-3
     max_policy_iterations: int = 100
     successor_slots: int = 8
+    elbow_cells: int = 1
+    elbow_memory: str = "none"
+    hold_steps: int = 1
+    epsilon_decay: float = 0.0
 
     def __post_init__(self):
         if not isinstance(self.gamma, (int, float)) or not (0.0 < self.gamma < 1.0):
@@ -347,6 +360,24 @@ class LearnerParams:
             _fail("learner.max_policy_iterations", f"must be an integer >= 1, got {self.max_policy_iterations!r}")
         if not isinstance(self.successor_slots, int) or not (1 <= self.successor_slots <= 4096):
             _fail("learner.successor_slots", f"must be an integer in [1, 4096], got {self.successor_slots!r}")
+        if not isinstance(self.elbow_cells, int) or not (1 <= self.elbow_cells <= 360):
+            _fail("learner.elbow_cells", f"must be an integer in [1, 360] (1: elbow angle not in the state), "
+                  f"got {self.elbow_cells!r}")
+        _choice("learner.elbow_memory", self.elbow_memory, ("none", "direction", "last_action"))
+        if not isinstance(self.hold_steps, int) or not (1 <= self.hold_steps <= 1000):
+            _fail("learner.hold_steps", f"must be an integer in [1, 1000], got {self.hold_steps!r}")
+        if not isinstance(self.epsilon_decay, (int, float)) or not (0.0 <= self.epsilon_decay < math.inf):
+            _fail("learner.epsilon_decay", f"must be a number >= 0, got {self.epsilon_decay!r}")
+
+    @property
+    def is_paper_learner(self) -> bool:
+        """True when none of the general learner's options is on."""
+        return (self.elbow_cells == 1 and self.elbow_memory == "none" and self.hold_steps == 1
+                and self.epsilon_decay == 0.0)
+
+    def epsilon_at(self, episode: int) -> float:
+        """Exploration probability in episode ``episode`` (0-based)."""
+        return self.epsilon / (1.0 + self.epsilon_decay * episode)
 
 
 # --------------------------------------------------------------------------- run

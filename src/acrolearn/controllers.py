@@ -98,20 +98,30 @@ def orbit_time(theta: float, theta_d: float, H: float, alpha: float) -> float:
 
 # ----------------------------------------------------------------------------- learned
 class TabularPolicy(Controller):
-    """The learner's greedy policy: observation -> grid state -> action -> setpoint."""
+    """A learned greedy policy: observation -> encoded state -> action -> setpoint.
+
+    The state is the learner's (:mod:`acrolearn.encoder`): the (theta, theta_d) cell and,
+    for the general learner, the elbow cell and the elbow's memory; a decision is held for
+    ``learner.hold_steps`` control steps, as in training.
+    """
 
     name = "learned"
 
     def __init__(self, policy: np.ndarray, cfg: Config):
+        from .encoder import encoder_array, n_states
+
         self.policy = np.asarray(policy, dtype=np.int64)
         self.cfg = cfg
-        if self.policy.shape != (cfg.grid.n_states,):
-            raise ConfigError(f"policy: has {self.policy.size} states, the grid has {cfg.grid.n_states}")
+        if self.policy.shape != (n_states(cfg),):
+            raise ConfigError(f"policy: has {self.policy.size} states, the config's state encoder has "
+                              f"{n_states(cfg)}")
         self.codes = action_codes(cfg.actuator.actions)
+        self.E = encoder_array(cfg)
+        self.hold = cfg.learner.hold_steps
 
     @classmethod
     def from_file(cls, path, cfg: Config | None = None) -> "TabularPolicy":
-        """Load ``MODEL.npz``; with ``cfg`` it must match that config's grid and actions."""
+        """Load ``MODEL.npz``; with ``cfg`` it must match that config's grid, actions and encoder."""
         from .artifacts import load_model
 
         model, mcfg, _ = load_model(path, expect=cfg)
@@ -119,11 +129,27 @@ class TabularPolicy(Controller):
 
     def reset(self, plant: Plant):
         self.plant = plant
+        self.m = 0
+        self.a = None
+        self.left = 0
+        self.u_prev = plant.u
 
     def command(self, obs: Observation) -> float:
-        s = int(state_index(obs.theta, obs.theta_d, self.plant.G))
-        a = int(self.policy[s])
-        return self.plant.setpoint_after(int(self.codes[a]))
+        from .encoder import encode, memory_after
+
+        if self.a is not None:
+            self.m = int(memory_after(self.m, self.a, obs.u - self.u_prev, self.E))
+        self.u_prev = obs.u
+        if self.left <= 0:
+            g = int(state_index(obs.theta, obs.theta_d, self.plant.G))
+            self.a = int(self.policy[int(encode(g, obs.u, self.m, self.E))])
+            self.left = self.hold
+        self.left -= 1
+        return self.plant.setpoint_after(int(self.codes[self.a]))
+
+    def restarted(self):
+        """After an in-episode restart the next step is a new decision."""
+        self.left = 0
 
 
 # ----------------------------------------------------------------------------- pumping
@@ -309,6 +335,55 @@ def metrics(traj: dict[str, np.ndarray], target: float, alpha: float, steady_fro
         "abs_power_w": float(np.mean(np.abs(traj["power"]))),
         "reward_per_step": float(-np.mean((h[m] - target) ** 2)) if m.any() else math.nan,
     }
+
+
+def evaluate(controller: Controller, cfg: Config, seconds: float = 1000.0, rng: np.random.Generator | None = None,
+             last_seconds: float = 300.0, theta0: float | None = None) -> dict:
+    """Greedy evaluation as the task scores it: start from the task's start distribution
+    (theta uniform in +-start_theta_deg, at rest), leaving the grid scores the terminal
+    penalty and restarts link 1 at rest (as in training).
+
+    Returns: score = mean reward per step over the last ``last_seconds``; rms = RMS of
+    (h - H_d)/alpha there (energy tasks) or of (|theta_d| - target)/target (rotation);
+    grid_exits over the whole run.
+    """
+    from .tasks import PENALTY
+
+    plant = Plant(cfg)
+    if theta0 is None:
+        rng = rng if rng is not None else np.random.default_rng(0)
+        theta0 = (2.0 * rng.random() - 1.0) * math.radians(cfg.task.start_theta_deg)
+    plant.reset(theta0, 0.0)
+    controller.reset(plant)
+    n = int(round(seconds / plant.dt))
+    first = n - int(round(min(last_seconds, seconds) / plant.dt))
+    rewards = np.empty(n)
+    energy = np.empty(n)
+    speed = np.empty(n)
+    exits = 0
+    terminal = plant.terminal
+    obs = plant.observe()
+    for i in range(n):
+        rec = plant.step(controller.command(obs))
+        r = rec["reward"]
+        if plant.state_index() == terminal:
+            r = float(plant.T[PENALTY])
+            exits += 1
+            plant.restart_after_exit()
+            if hasattr(controller, "restarted"):
+                controller.restarted()
+        rewards[i] = r
+        energy[i] = rec["energy"]
+        speed[i] = abs(rec["theta_d"])
+        obs = plant.observe()
+    target = cfg.target_value
+    if cfg.task.kind == "energy":
+        dev = (energy[first:] - target) / cfg.energy_coefficient
+    else:
+        dev = (speed[first:] - target) / target
+    return {"score": float(rewards[first:].mean()), "rms": float(np.sqrt(np.mean(dev**2))), "grid_exits": exits,
+            "exits_last": int(np.count_nonzero(rewards[first:] == float(plant.T[PENALTY]))),
+            "seconds": seconds, "last_seconds": min(last_seconds, seconds)}
 
 
 def energy_after(cfg: Config, theta: float, theta_d: float) -> float:

@@ -45,10 +45,11 @@ TIMING_COLUMNS = {
     "episodes": ("pi_seconds", "episode_seconds_wall"),
     "studies": ("created_at",),
     "comparisons": ("created_at",),
+    "robustness": ("created_at",),
     "configurations": ("created_at",),
 }
 TABLES = ("meta", "configurations", "studies", "study_configs", "runs", "episodes", "trajectories",
-          "value_functions", "comparisons", "comparison_trajectories")
+          "value_functions", "comparisons", "comparison_trajectories", "robustness")
 
 
 class StoreInputError(ValueError):
@@ -96,10 +97,17 @@ _SCHEMA = [
         travel_deg_s DOUBLE, rotations INTEGER, power_w DOUBLE, abs_power_w DOUBLE, reward_per_step DOUBLE,
         seconds DOUBLE, gains_json VARCHAR, acrolearn_version VARCHAR, git_commit VARCHAR,
         created_at TIMESTAMP DEFAULT current_timestamp)""",
+    """CREATE TABLE IF NOT EXISTS robustness (
+        controller VARCHAR, perturbation VARCHAR, level DOUBLE, level_name VARCHAR, seed INTEGER, score DOUBLE,
+        rms DOUBLE, grid_exits INTEGER, seconds DOUBLE, last_seconds DOUBLE, acrolearn_version VARCHAR,
+        git_commit VARCHAR, created_at TIMESTAMP DEFAULT current_timestamp)""",
     """CREATE TABLE IF NOT EXISTS comparison_trajectories (
         actuator VARCHAR, controller VARCHAR, level DOUBLE, sample INTEGER, t DOUBLE, theta DOUBLE,
         theta_d DOUBLE, u DOUBLE, energy DOUBLE, command DOUBLE, torque DOUBLE, power DOUBLE)""",
 ]
+
+
+_LATER_DEFAULTS = {"learner": {"elbow_cells": 1, "elbow_memory": "none", "hold_steps": 1, "epsilon_decay": 0.0}}
 
 
 def _one(cur):
@@ -118,6 +126,9 @@ def config_id(cfg: Config) -> str:
     d.pop("name", None)
     d.pop("description", None)
     d["run"] = {k: v for k, v in d["run"].items() if k != "runs"}
+    # options added after results were first stored leave old identities unchanged when off
+    for sec, defaults in _LATER_DEFAULTS.items():
+        d[sec] = {k: v for k, v in d[sec].items() if not (k in defaults and v == defaults[k])}
     text = json.dumps(d, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -369,6 +380,25 @@ class Store:
                 con.execute("INSERT INTO comparison_trajectories BY NAME SELECT * FROM _ctr")
                 con.unregister("_ctr")
             con.execute("COMMIT")
+        except Exception as e:
+            self._rollback()
+            raise _classify(e, self.path) from None
+
+    def write_robustness(self, result: dict):
+        """Replace the robustness rows of the controllers in ``result`` (one transaction)."""
+        prov = provenance()
+        rows = result["rows"]
+        try:
+            self.con.execute("BEGIN TRANSACTION")
+            for label in {r["controller"] for r in rows}:
+                self.con.execute("DELETE FROM robustness WHERE controller = ?", [label])
+            self.con.executemany(
+                "INSERT INTO robustness (controller, perturbation, level, level_name, seed, score, rms, grid_exits, "
+                "seconds, last_seconds, acrolearn_version, git_commit) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                [[r["controller"], r["perturbation"], r["level"], r["level_name"], r["seed"], r["score"], r["rms"],
+                  r["grid_exits"], r["seconds"], r["last_seconds"], prov["acrolearn_version"], prov["git_commit"]]
+                 for r in rows])
+            self.con.execute("COMMIT")
         except Exception as e:
             self._rollback()
             raise _classify(e, self.path) from None

@@ -53,7 +53,7 @@ def bench_engine(episodes: int, batch: int) -> dict:
     }
 
 
-def bench_cold_pi(repeats: int = 9) -> dict:
+def bench_cold_pi(repeats: int = 15) -> dict:
     """Policy iteration from v = 0, policy = 0 on the model of 20 ICO / case-6 episodes.
 
     Every repetition starts from a fresh copy of the counts (no factorisation kept from
@@ -75,19 +75,22 @@ def bench_cold_pi(repeats: int = 9) -> dict:
             m.policy[:] = 0
             return m
 
-        times, iters, one = [], [], []
+        times, cpu, iters, one = [], [], [], []
         for _ in range(repeats):
             m = fresh()
+            c0 = time.process_time()
             t0 = time.perf_counter()
             info = m.policy_iteration(cfg.learner.gamma, "exact")
             times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
             iters.append(info["iterations"])
             m = fresh()
             t0 = time.perf_counter()
             m.evaluate(cfg.learner.gamma, "exact")
             one.append(time.perf_counter() - t0)
         out[name] = {"n_states": cfg.grid.n_states, "cold_pi_ms_median": float(np.median(times) * 1e3),
-                     "cold_pi_ms_min": float(np.min(times) * 1e3), "iterations": int(np.median(iters)),
+                     "cold_pi_ms_min": float(np.min(times) * 1e3),
+                     "cold_pi_cpu_ms_median": float(np.median(cpu) * 1e3), "iterations": int(np.median(iters)),
                      "one_exact_evaluation_ms": float(np.median(one) * 1e3)}
     return out
 

@@ -204,18 +204,22 @@ def test_step_matches_closedloop_plant(model):
 
 def test_matches_training_engine_with_grid_exits():
     """The env under a fixed tabular policy reproduces the engine's episode loop, exits and restarts included."""
-    from acrolearn.engine import Compiled, STATS_SIZE, run_episodes
+    from acrolearn.engine import STATE_SIZE, STATS_SIZE, Compiled, run_episodes
 
     cfg = load_preset("ico", {"run.episode_seconds": 6.0})
     c = Compiled.from_config(cfg)
     n = c.n_steps
     policy = np.random.default_rng(2).integers(0, 2, size=(1, c.n_states))
     st = _exit_start()
-    states = np.array([[st["theta"], st["theta_d"], c.A[6], 0.0, c.A[6]]])
+    states = np.zeros((1, STATE_SIZE))
+    states[0, :5] = [st["theta"], st["theta_d"], c.A[6], 0.0, c.A[6]]
     log_s, log_a, log_s2 = (np.empty((1, n), dtype=np.int64) for _ in range(3))
     log_r = np.empty((1, n))
+    ntr = np.zeros(1, dtype=np.int64)
     run_episodes(c.P, c.A, c.G, c.T, c.actions, policy, 0.0, states, np.zeros((1, n), dtype=np.uint64), n,
-                 log_s, log_a, log_s2, log_r, 0, np.empty((1, 0, 6)), np.zeros((1, STATS_SIZE)))
+                 log_s, log_a, log_s2, log_r, 0, np.empty((1, 0, 6)), np.zeros((1, STATS_SIZE)), c.E,
+                 cfg.learner.gamma, ntr)
+    assert ntr[0] == n
 
     env = TabularObservation(AcrobotEnergyEnv(config=cfg))
     s, _ = env.reset(options=st)

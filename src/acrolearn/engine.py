@@ -22,6 +22,8 @@ from ._numerics import sincos
 from .actuators import (AMAX, DT, MODEL, NSUB, PAPER, USTART, VMAX, action_codes, actuator_array,
                         actuator_step, apply_action)
 from .config import Config
+from .encoder import E_HOLD, encode, encoder_array, memory_after
+from .encoder import n_states as encoded_states
 from .grid import TERMINAL, grid_array, solver_order, state_index, wrap_angle
 from .learner import TabularModel
 from .plant import momentum_jump, plant_array, rk4_step
@@ -42,13 +44,14 @@ ST_SUM_E_AFTER = 10
 STATS_SIZE = 11
 
 REC_FIELDS = ("t", "theta", "theta_d", "u", "energy", "reward")
+STATE_SIZE = 11  # columns of the per-run state that run_steps reads and writes
 CHUNK = 4096  # steps per piece of an episode (a multiple of 256, see run_steps)
 _U32 = 2.0**-32
 
 
 @njit
 def run_episodes(P, A, G, T, actions, policies, eps, states, raw, n_steps,
-                 log_s, log_a, log_s2, log_r, rec_every, rec, stats):
+                 log_s, log_a, log_s2, log_r, rec_every, rec, stats, E, gamma, ntr):
     """One whole episode of ``n_steps`` steps for each run of the batch: :func:`run_steps`
     from step 0 with the statistics reset.  Returns the number of records."""
     for b in range(states.shape[0]):
@@ -56,12 +59,12 @@ def run_episodes(P, A, G, T, actions, policies, eps, states, raw, n_steps,
             stats[b, k] = 0.0
         stats[b, ST_MAX_E] = -1e300
     return run_steps(P, A, G, T, actions, policies, eps, states, raw, 0, n_steps,
-                     log_s, log_a, log_s2, log_r, rec_every, rec, 0, stats)
+                     log_s, log_a, log_s2, log_r, rec_every, rec, 0, stats, E, gamma, n_steps, ntr)
 
 
 @njit(error_model="numpy")
 def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
-              log_s, log_a, log_s2, log_r, rec_every, rec, nrec, stats):
+              log_s, log_a, log_s2, log_r, rec_every, rec, nrec, stats, E, gamma, t_end, ntr):
     """Control steps ``t0 .. t1-1`` of an episode for each of B independent runs, in lockstep.
 
     Steps are counted from the episode's start (``t0`` a multiple of 256, see below);
@@ -71,7 +74,16 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
     episode run in pieces gives exactly the results of one call for the whole episode.
 
     Run b acts greedily on ``policies[b]`` except with probability ``eps``.  ``states[b]`` =
-    [theta, theta_d, u, u_d, setpoint] is read and written back.  ``raw[b]`` holds
+    [theta, theta_d, u, u_d, setpoint, elbow memory, action, steps left of the decision,
+    and the decision in flight: its state, reward so far, discount] is read and written
+    back (``STATE_SIZE`` columns).  The learner's state is the encoded state
+    (:func:`acrolearn.encoder.encode` with ``E``: the grid cell and, for the general
+    learner, the elbow cell and memory).  A decision is held for ``E[E_HOLD]`` control
+    steps; one transition is logged per decision, with the ``gamma``-discounted sum of
+    its steps' rewards; it ends early at a grid exit and at the episode's last step
+    ``t_end - 1``.  ``ntr[b]`` receives the number of transitions logged in this piece.
+    For the paper's learner (one step per decision, no elbow cell or memory) that is one
+    transition per step with the step's reward, as in the paper.  ``raw[b]`` holds
     ``ceil((t1 - t0)/2)`` raw 64-bit draws of run b's generator; each gives two 32-bit
     uniforms, one per step (a uniform below eps also picks the random action).
     Transitions go to ``log_*[b]``; every ``rec_every``-th step (0: none) to ``rec[b]``.
@@ -114,14 +126,28 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
     fast = np.zeros(B, dtype=np.bool_)
     s = np.empty(B, dtype=np.int64)
     max_e = np.empty(B)
+    hold = int(E[E_HOLD])
+    mem = np.empty(B, dtype=np.int64)
+    cur_a = np.empty(B, dtype=np.int64)
+    left = np.empty(B, dtype=np.int64)
+    tr_s = np.empty(B, dtype=np.int64)
+    tr_r = np.empty(B)
+    tr_d = np.empty(B)
     for b in range(B):
         th[b] = states[b, 0]
         om[b] = states[b, 1]
         u[b] = states[b, 2]
         w[b] = states[b, 3]
         c[b] = states[b, 4]
+        mem[b] = int(states[b, 5])
+        cur_a[b] = int(states[b, 6])
+        left[b] = int(states[b, 7])
+        tr_s[b] = int(states[b, 8])
+        tr_r[b] = states[b, 9]
+        tr_d[b] = states[b, 10]
         s[b] = state_index(th[b], om[b], G)
         max_e[b] = stats[b, ST_MAX_E]
+        ntr[b] = 0
     for t in range(t0, t1):
         i = t - t0
         anchor = (t & 255) == 0
@@ -130,20 +156,28 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
             if anchor:
                 st[b], ct[b] = sincos(th[b])
                 su[b], cu[b] = sincos(u[b])
-            x = raw[b, i >> 1]
-            if t & 1:
-                bits = x & mask
-            else:
-                bits = x >> sh
-            r_u = float(bits) * _U32
-            if r_u < eps:
-                ai = int(r_u / eps * n_actions)
-                if ai >= n_actions:
-                    ai = n_actions - 1
-                stats[b, ST_EXPLORED] += 1.0
-            else:
-                ai = policies[b, s[b]]
-            log_a[b, i] = ai
+            if left[b] <= 0:  # a decision
+                x = raw[b, i >> 1]
+                if t & 1:
+                    bits = x & mask
+                else:
+                    bits = x >> sh
+                r_u = float(bits) * _U32
+                se = encode(s[b], u[b], mem[b], E)
+                if r_u < eps:
+                    ai = int(r_u / eps * n_actions)
+                    if ai >= n_actions:
+                        ai = n_actions - 1
+                    stats[b, ST_EXPLORED] += 1.0
+                else:
+                    ai = policies[b, se]
+                cur_a[b] = ai
+                tr_s[b] = se
+                tr_r[b] = 0.0
+                tr_d[b] = 1.0
+                left[b] = hold
+            ai = cur_a[b]
+            left[b] -= 1
             cb = apply_action(actions[ai], c[b], A)
             c[b] = cb
             e = cb - u[b]
@@ -201,9 +235,17 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
             if s2 == terminal:
                 r = T[PENALTY]
                 stats[b, ST_EXITS] += 1.0
-            log_s[b, i] = s[b]
-            log_s2[b, i] = s2
-            log_r[b, i] = r
+            tr_r[b] += tr_d[b] * r
+            tr_d[b] *= gamma
+            mem[b] = memory_after(mem[b], cur_a[b], u[b] - u_old, E)
+            if left[b] <= 0 or s2 == terminal or t == t_end - 1:
+                n = ntr[b]
+                log_s[b, n] = tr_s[b]
+                log_a[b, n] = cur_a[b]
+                log_s2[b, n] = encode(s2, u[b], mem[b], E)
+                log_r[b, n] = tr_r[b]
+                ntr[b] = n + 1
+                left[b] = 0
             stats[b, ST_SUM_R] += r
             stats[b, ST_SUM_E] += e
             stats[b, ST_SUM_ABS_OM] += abs(om[b])
@@ -241,6 +283,12 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
         states[b, 2] = u[b]
         states[b, 3] = w[b]
         states[b, 4] = c[b]
+        states[b, 5] = mem[b]
+        states[b, 6] = cur_a[b]
+        states[b, 7] = left[b]
+        states[b, 8] = tr_s[b]
+        states[b, 9] = tr_r[b]
+        states[b, 10] = tr_d[b]
     return nrec
 
 
@@ -256,6 +304,7 @@ class Compiled:
     actions: np.ndarray
     n_states: int
     n_steps: int
+    E: np.ndarray = None
 
     @classmethod
     def from_config(cls, cfg: Config) -> "Compiled":
@@ -265,8 +314,9 @@ class Compiled:
             G=grid_array(cfg.grid),
             T=task_array(cfg),
             actions=action_codes(cfg.actuator.actions),
-            n_states=cfg.grid.n_states,
+            n_states=encoded_states(cfg),
             n_steps=cfg.run.steps_per_episode,
+            E=encoder_array(cfg),
         )
 
 
@@ -320,8 +370,12 @@ def train_batch(cfg: Config, runs: list[int], progress=None) -> list[RunResult]:
     n_actions = len(c.actions)
     n_steps = c.n_steps
     rngs = [np.random.default_rng(cfg.run.seed + r) for r in runs]
-    order = solver_order(cfg.grid.n_theta, cfg.grid.n_thetad)
-    models = [TabularModel(c.n_states, n_actions, cfg.learner.successor_slots, order) for _ in runs]
+    le = cfg.learner
+    # the exact solver's band ordering is the grid's; an encoded state space has no such band
+    order = solver_order(cfg.grid.n_theta, cfg.grid.n_thetad) if c.n_states == cfg.grid.n_states else None
+    models = [TabularModel(c.n_states, n_actions, le.successor_slots, order) for _ in runs]
+    gamma_decision = le.gamma ** le.hold_steps  # one transition = hold_steps control steps
+    ntr = [np.zeros(B, dtype=np.int64) for _ in range(2)]
     policies = np.zeros((B, c.n_states), dtype=np.int64)
     # an episode runs in pieces of CHUNK steps, each merged into the counts after the next
     # one has run (two log buffers), so that the logs stay in the cache
@@ -333,10 +387,10 @@ def train_batch(cfg: Config, runs: list[int], progress=None) -> list[RunResult]:
     rec_buf = np.empty((B, n_steps // rec_every + 1, len(REC_FIELDS)))
     empty_rec = np.empty((B, 0, len(REC_FIELDS)))
     stats = np.zeros((B, STATS_SIZE))
-    states = np.zeros((B, 5))
+    states = np.zeros((B, STATE_SIZE))
     record = _recorded(cfg)
     restart = bool(c.T[TERM_MODEL] != ABSORBING)
-    terminal = int(c.G[TERMINAL])
+    terminal = c.n_states - 1  # the encoded terminal state (the grid's for the paper learner)
     E = cfg.run.episodes
     cols = [{k: np.zeros(E) for k in EPISODE_COLUMNS} for _ in runs]
     recordings: list[dict[int, np.ndarray]] = [{} for _ in runs]
@@ -347,22 +401,25 @@ def train_batch(cfg: Config, runs: list[int], progress=None) -> list[RunResult]:
     nb = n_steps - n_after
 
     def merge_piece(logs_k, n, nxt):
-        """Merge a piece of n transitions into every run's counts; nxt: the states logged next."""
+        """Merge a piece of n[b] transitions into every run's counts; nxt: the states logged next."""
         ls, la, ls2, lr = logs_k
         out = np.empty(B)
         for b, model in enumerate(models):
             ta = time.perf_counter()
-            model.merge(ls[b], la[b], ls2[b], lr[b], n, terminal, restart, -1 if nxt is None else int(nxt[b]))
+            model.merge(ls[b], la[b], ls2[b], lr[b], int(n[b]), terminal, restart, -1 if nxt is None else int(nxt[b]))
             out[b] = time.perf_counter() - ta
         return out
 
     for ep in range(E):
         for b, rng in enumerate(rngs):
             th0 = (2.0 * rng.random() - 1.0) * c.T[START_TH]
-            states[b] = (wrap_angle(th0), 0.0, c.A[USTART], 0.0, c.A[USTART])
+            states[b] = 0.0
+            states[b, :5] = (wrap_angle(th0), 0.0, c.A[USTART], 0.0, c.A[USTART])
+            states[b, 10] = 1.0
         stats[:] = 0.0
         stats[:, ST_MAX_E] = -1e300
         rec_on = (ep + 1) in record
+        eps = le.epsilon_at(ep)
         nrec = 0
         ep_kern = 0.0
         ep_merge = np.zeros(B)
@@ -374,12 +431,14 @@ def train_batch(cfg: Config, runs: list[int], progress=None) -> list[RunResult]:
             for b, rng in enumerate(rngs):
                 raw[b, :nr] = rng.bit_generator.random_raw(nr)
             cur = logs[k % 2]
-            nrec = run_steps(c.P, c.A, c.G, c.T, c.actions, policies, cfg.learner.epsilon, states, raw, p0, p1,
-                             *cur, rec_every if rec_on else 0, rec_buf if rec_on else empty_rec, nrec, stats)
+            n_cur = ntr[k % 2]
+            nrec = run_steps(c.P, c.A, c.G, c.T, c.actions, policies, eps, states, raw, p0, p1,
+                             *cur, rec_every if rec_on else 0, rec_buf if rec_on else empty_rec, nrec, stats,
+                             c.E, le.gamma, n_steps, n_cur)
             ep_kern += time.perf_counter() - tk
             if pending is not None:
                 ep_merge += merge_piece(pending[0], pending[1], cur[0][:, 0])
-            pending = (cur, p1 - p0)
+            pending = (cur, n_cur)
         ep_merge += merge_piece(pending[0], pending[1], None)
         kern += ep_kern
         for b, model in enumerate(models):
@@ -387,8 +446,7 @@ def train_batch(cfg: Config, runs: list[int], progress=None) -> list[RunResult]:
             if rec_on:
                 recordings[b][ep + 1] = rec_buf[b, :nrec].copy()
             tb = time.perf_counter()
-            pi = model.policy_iteration(cfg.learner.gamma, cfg.learner.evaluation, cfg.learner.tol,
-                                        cfg.learner.max_policy_iterations)
+            pi = model.policy_iteration(gamma_decision, le.evaluation, le.tol, le.max_policy_iterations)
             policies[b] = model.policy
             tc = time.perf_counter()
             merge_t[b] += ep_merge[b] + (tb - ta)

@@ -1,0 +1,165 @@
+"""The general tabular learner: the paper's learner as its special case, encoder, held
+decisions, decaying exploration, and the commands built on it (short runs)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from acrolearn.config import ConfigError, load_preset
+from acrolearn.encoder import encode, encoder_array, n_states
+from acrolearn.engine import train_batch
+
+SHORT = {"run.episodes": 3, "run.episode_seconds": 20.0}
+
+# LC of runs 0 of the ICO, 6 episodes of 60 s, as the engine computed them before the
+# general learner existed (commit a8eb248), as exact float hex: the paper's learner is
+# bit-identical with the new options off.
+PAPER_LC_REF = ['-0x1.149ddecafbbe1p+3', '-0x1.421b7fa248996p+2', '-0x1.ece4ac5d7c732p+2', '-0x1.d587d3cb4a4d1p+2',
+                '-0x1.fac139e9c5764p+1', '-0x1.5aaedd7568745p+3']
+
+
+def cli(*args):
+    return subprocess.run([sys.executable, "-m", "acrolearn", *args], capture_output=True, text=True, timeout=300)
+
+
+@pytest.mark.skipif(os.environ.get("ACROLEARN_DISABLE_JIT") == "1", reason="reference from the compiled path")
+def test_paper_learner_bit_identical_to_before_the_general_learner():
+    cfg = load_preset("ico", {"run.episodes": 6, "run.episode_seconds": 60.0})
+    lc = train_batch(cfg, [0, 1])[0].episodes["mean_reward"]
+    assert [float(x).hex() for x in lc] == PAPER_LC_REF
+
+
+def test_paper_learner_is_the_special_case():
+    cfg = load_preset("ico", SHORT)
+    assert cfg.learner.is_paper_learner and n_states(cfg) == cfg.grid.n_states == 1441
+    E = encoder_array(cfg)
+    for g in (0, 17, 1439, 1440):
+        assert encode(g, 2.0, 0, E) == g
+    explicit = load_preset("ico", {**SHORT, "learner.elbow_cells": 1, "learner.elbow_memory": "none",
+                                   "learner.hold_steps": 1, "learner.epsilon_decay": 0.0})
+    a, b = train_batch(cfg, [0])[0], train_batch(explicit, [0])[0]
+    np.testing.assert_array_equal(a.episodes["mean_reward"], b.episodes["mean_reward"])
+    np.testing.assert_array_equal(a.model.v, b.model.v)
+
+
+def test_encoder_layout():
+    cfg = load_preset("ico", {"learner.elbow_cells": 12, "learner.elbow_memory": "direction"})
+    E = encoder_array(cfg)
+    assert n_states(cfg) == 1440 * 12 * 2 + 1
+    umin, umax = np.radians(90), np.radians(270)
+    seen = set()
+    for g in (0, 5, 1439):
+        for iu in range(12):
+            u = umin + (iu + 0.5) * (umax - umin) / 12
+            for m in (0, 1):
+                s = encode(g, u, m, E)
+                assert s == (g * 12 + iu) * 2 + m
+                seen.add(s)
+    assert len(seen) == 3 * 24
+    assert encode(1440, 3.0, 1, E) == n_states(cfg) - 1  # the terminal state
+    assert encode(0, umax + 1.0, 0, E) == (0 * 12 + 11) * 2  # clipped to the last cell
+    cfg = load_preset("ico", {"learner.elbow_memory": "last_action", "actuator.actions": ["a1", "a2", "a3"]})
+    assert n_states(cfg) == 1440 * 3 + 1
+
+
+def test_held_decisions_log_one_transition_per_decision():
+    k = 10
+    cfg = load_preset("ico", {**SHORT, "learner.hold_steps": k, "learner.elbow_cells": 12,
+                              "learner.elbow_memory": "direction", "learner.evaluation": "iterative",
+                              "learner.tol": 0.01})
+    r = train_batch(cfg, [0])[0]
+    m = r.model
+    steps = cfg.run.steps_per_episode * cfg.run.episodes
+    tried = int(m.nsa.sum())
+    exits = int(r.episodes["grid_exits"].sum())
+    # one transition per decision; a grid exit ends a decision early (and adds the restart rows)
+    assert steps // k <= tried - exits * len(cfg.actuator.actions) <= steps // k + 2 * exits + cfg.run.episodes
+    assert m.n_states == n_states(cfg) and r.model.policy.shape == (n_states(cfg),)
+
+
+def test_general_learner_compiled_and_plain_python_agree(tmp_path):
+    code = (
+        "import json, sys, numpy as np\n"
+        "from acrolearn.config import load_preset\n"
+        "from acrolearn.engine import train_batch\n"
+        "cfg = load_preset('ico-physical', {'run.episodes': 2, 'run.episode_seconds': 8.0, "
+        "'learner.elbow_cells': 3})\n"
+        "r = train_batch(cfg, [0])[0]\n"
+        "json.dump({'lc': list(r.episodes['mean_reward']), 'v': list(r.model.v[:2000]), "
+        "'pol': [int(x) for x in r.model.policy]}, sys.stdout)\n")
+    out = {}
+    for jit in ("0", "1"):
+        env = dict(os.environ, ACROLEARN_DISABLE_JIT=jit)
+        p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600)
+        assert p.returncode == 0, p.stderr
+        out[jit] = json.loads(p.stdout)
+    np.testing.assert_allclose(out["0"]["lc"], out["1"]["lc"], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(out["0"]["v"], out["1"]["v"], rtol=1e-9, atol=1e-9)
+    assert out["0"]["pol"] == out["1"]["pol"]
+
+
+def test_decaying_exploration():
+    cfg = load_preset("ico", {"run.episodes": 4, "run.episode_seconds": 300.0, "learner.epsilon_decay": 1.0})
+    assert [cfg.learner.epsilon_at(e) for e in (0, 1, 3)] == [0.1, 0.05, 0.025]
+    r = train_batch(cfg, [0])[0]
+    ex = r.episodes["explored"]
+    n = cfg.run.steps_per_episode
+    for e in range(4):  # the share of random decisions follows the schedule (binomial, 4 sigma)
+        p = cfg.learner.epsilon_at(e)
+        assert abs(ex[e] / n - p) < 4 * np.sqrt(p * (1 - p) / n)
+
+
+@pytest.mark.parametrize("args,field", [
+    (["--set", "learner.elbow_cells=0"], "learner.elbow_cells"),
+    (["--set", "learner.hold_steps=0"], "learner.hold_steps"),
+    (["--set", "learner.elbow_memory=speed"], "learner.elbow_memory"),
+    (["--set", "learner.epsilon_decay=-1"], "learner.epsilon_decay"),
+])
+def test_bad_encoder_options(args, field, tmp_path):
+    r = cli("train", "--preset", "ico-physical", "--episodes", "1", "--out", str(tmp_path / "o"), *args)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and field in r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_policy_of_another_encoder_is_refused_and_evaluate_runs(tmp_path):
+    out = tmp_path / "t"
+    r = cli("train", "--preset", "ico-physical", "--runs", "1", "--episodes", "2", "--episode-seconds", "10",
+            "--out", str(out), "--quiet")
+    assert r.returncode == 0, r.stderr
+    model = out / "models" / "run-000.npz"
+    from acrolearn.controllers import TabularPolicy
+
+    with pytest.raises(ConfigError, match="elbow_cells"):
+        TabularPolicy.from_file(model, load_preset("ico", {"actuator.model": "physical"}))
+    r = cli("evaluate", "--policy", str(model), "--seconds", "20", "--last-seconds", "10", "--runs", "2", "--json")
+    assert r.returncode == 0, r.stderr
+    ev = json.loads(r.stdout)
+    assert ev["runs"] == 2 and ev["score"] <= 0 and ev["grid_exits"] >= 0
+    r = cli("robustness", "--perturbation", "wind", "--seconds", "5")
+    assert r.returncode == 2 and "--perturbation" in r.stderr and "m2" in r.stderr
+
+
+def test_robustness_end_to_end(tmp_path):
+    out = tmp_path / "rb"
+    r = cli("robustness", "--train-episodes", "2", "--seeds", "1", "--seconds", "6", "--last-seconds", "3",
+            "--perturbation", "noise", "--perturbation", "servo", "--out", str(out), "--json",
+            "--db", str(tmp_path / "r.duckdb"))
+    assert r.returncode == 0, r.stderr
+    scores = json.loads(r.stdout)
+    assert {"paper learner (paper actuator)", "new learner (physical actuator)", "energy pumping (physical actuator)",
+            "sliding mode (physical actuator)"} <= set(scores)
+    for per in scores.values():
+        assert set(per) == {"noise", "servo"}
+        assert "nominal" in per["noise"] and len(per["noise"]) == 5 and len(per["servo"]) == 5
+    assert (out / "robustness-noise.png").is_file()
+    import duckdb
+
+    con = duckdb.connect(str(tmp_path / "r.duckdb"), read_only=True)
+    assert con.execute("SELECT count(*) FROM robustness").fetchall()[0][0] == 4 * 2 * 5
+    con.close()

@@ -100,10 +100,12 @@ def test_hooks_into_the_main_parser():
         p.parse_args(["rig", "learn", "--device", "twin"])  # --out is required
 
 
-def test_runtime_runs_on_cpython_without_numba(tmp_path):
-    """The Pi's runtime: numba absent (its import fails), everything runs as plain Python."""
+def test_runtime_runs_on_cpython_without_numba_or_the_training_extras(tmp_path):
+    """The Pi's runtime: numba absent (its import fails), everything runs as plain Python; nor does it
+    need the training side's pyarrow, duckdb, matplotlib, rich or gymnasium."""
     code = (
-        "import sys; sys.modules['numba'] = None\n"
+        "import sys\n"
+        "for m in ('numba', 'pyarrow', 'duckdb', 'matplotlib', 'rich', 'gymnasium'): sys.modules[m] = None\n"
         "import acrolearn._jit as j; assert not j.NUMBA_AVAILABLE and not j.JIT_ENABLED\n"
         "from acrolearn.rig.cli import main\n"
         f"sys.exit(main(['rig', 'learn', '--device', 'twin', '--episodes', '1', '--out', {str(tmp_path / 'r')!r},"

@@ -212,3 +212,16 @@ def test_fake_backends_read_back_from_the_hardware(backend, tmp_path):
     assert probe() is None
     Servo(be, s).set_angle(math.radians(200))
     assert probe() == pytest.approx(500 + 2000 * 110 / 180, abs=1.0)
+
+
+def test_configure_verifies_by_reading_back():
+    dev, bus, _ = make_imu()
+    write = bus.write_byte_data
+
+    def drop_gyro_config(addr, reg, value):  # a register that does not take the write
+        if reg != M.GYRO_CONFIG:
+            write(addr, reg, value)
+
+    bus.write_byte_data = drop_gyro_config
+    with pytest.raises(M.ImuError, match="register 0x1b reads 0x00 after writing 0x10"):
+        dev.configure()

@@ -170,3 +170,33 @@ def test_safe_stop_on_sigterm_and_on_overruns(tmp_path):
     with pytest.raises(OverrunError, match="in a row"):
         for _ in range(20):
             rt.tick()
+
+
+def test_decision_period_must_be_whole_imu_periods():
+    from acrolearn.config import ConfigError
+
+    rs = replace_section(load_settings(), "imu", sample_rate_hz=1000 / 7)
+    cfg = learn_config(rs)
+    with pytest.raises(ConfigError, match="imu.sample_rate_hz: run.dt = 0.1 s must be a whole number of IMU periods"):
+        RigRuntime(rs, cfg, open_devices(rs, "twin", cfg))
+
+
+def test_brake_falls_back_to_low_energy_and_stops_when_it_cannot_brake():
+    rs = load_settings(overrides={"runtime.brake_rest_rate_dps": 0.01, "runtime.brake_still_max_seconds": 8.0})
+    cfg = learn_config(rs)
+    d = open_devices(rs, "twin", cfg)
+    rt = RigRuntime(rs, cfg, d)
+    rt.bring_up()
+    d.twin.reset(0.0, math.sqrt(2 * 1.0))
+    rt.est.reset(0.0)
+    rec = rt.brake()  # 0.01 deg/s is below the gyro noise: never "still", low energy counts after 8 s
+    assert not rec["still"] and 8.0 < rec["seconds"] < 12.0 and rt.energy() < rs.runtime.brake_rest_energy
+    rs = load_settings(overrides={"runtime.brake_gain": 0.001, "runtime.brake_max_seconds": 10.0,
+                                  "runtime.brake_still_max_seconds": 5.0})
+    d = open_devices(rs, "twin", cfg)
+    rt = RigRuntime(rs, cfg, d)
+    rt.bring_up()
+    d.twin.reset(0.0, math.sqrt(2 * 1.0))
+    rt.est.reset(0.0)
+    with pytest.raises(RigStop, match="brake: link 1 still moving after 10 s"):
+        rt.brake()  # no damping: the energy stays up

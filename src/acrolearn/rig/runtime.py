@@ -31,6 +31,7 @@ import json
 import math
 import os
 import signal
+import sys
 import threading
 import time
 from pathlib import Path
@@ -244,8 +245,18 @@ class RigRuntime:
             samples.append(self.imu.read())
         return still_bias(samples, self.rs.imu, self.rs.estimation)
 
+    def warm_up(self):
+        """Call every per-step function once before the loop runs, so that nothing is compiled or
+        imported inside a deadline (numba compiles on first call; plain Python imports lazily)."""
+        state_index(0.1, 0.1, self.G)
+        energy_and_reward(0.1, 0.99, self.T)
+        apply_action(int(self.codes[0]), self.servo.map.neutral, self.A)
+        if self.twin is not None:
+            self.twin.power_since()
+
     def bring_up(self, tries: int = 3):
         """Servo to neutral, IMU configured, gyro bias from a still period (retried while link 1 moves)."""
+        self.warm_up()
         self.servo.neutral()
         self.imu.configure()
         self.clock.sleep(self.rs.runtime.settle_seconds)
@@ -264,7 +275,14 @@ class RigRuntime:
         return res
 
     def brake(self) -> dict:
-        """Link 2 as an active damper until link 1 rests (scaled energy below the threshold), then re-bias."""
+        """Link 2 as an active damper until link 1 rests, then neutral and a bias re-estimate.
+
+        At rest: scaled energy below ``brake_rest_energy`` and |theta_d| below
+        ``brake_rest_rate_dps`` for ``brake_rest_seconds``.  A servo whose own motion keeps a
+        small limit cycle going may never get that still: after ``brake_still_max_seconds``
+        the low energy alone counts (the bias is then re-estimated only if the still-period
+        test accepts it).  Energy above the threshold after ``brake_max_seconds`` stops the rig.
+        """
         rt = self.rs.runtime
         m = self.servo.map
         t_start = self.clock.now()
@@ -273,19 +291,24 @@ class RigRuntime:
         per = self.rs.imu.period
         k_f = per / (rt.brake_filter_s + per)
         c = self.servo.setpoint if self.servo.setpoint is not None else m.neutral
-        quiet = 0
-        ticks = 0
+        quiet = 0  # ticks in a row at rest (energy and rate)
+        low = 0  # ticks in a row with low energy
+        still = True
         while quiet < rest_ticks:
             self.tick()
-            ticks += 1
-            if self.energy() < rt.brake_rest_energy and abs(self.est.theta_d) < rest_rate:
-                quiet += 1
+            if self.energy() < rt.brake_rest_energy:
+                low += 1
+                quiet = quiet + 1 if abs(self.est.theta_d) < rest_rate else 0
             else:
-                quiet = 0
+                low = quiet = 0
             target = m.neutral - rt.brake_gain * self.est.theta_d
             c += k_f * (target - c)
             self.servo.set_angle(c)
-            if self.clock.now() - t_start > rt.brake_max_seconds:
+            el = self.clock.now() - t_start
+            if el > rt.brake_still_max_seconds and low >= rest_ticks:
+                still = False
+                break
+            if el > rt.brake_max_seconds:
                 raise RigStop(f"brake: link 1 still moving after {rt.brake_max_seconds:g} s "
                               f"(scaled energy {self.energy():.2f}); check the servo and runtime.brake_gain")
         self.servo.neutral()
@@ -301,7 +324,7 @@ class RigRuntime:
             self.est.bias = res.bias
             self.bias_history.append(res.bias)
         rec = {"type": "brake", "t": _r(self.clock.now()), "seconds": _r(self.clock.now() - t_start, 3),
-               "bias_dps": _r(math.degrees(res.bias)), "bias_accepted": res.accepted}
+               "bias_dps": _r(math.degrees(res.bias)), "bias_accepted": res.accepted, "still": still}
         self._write(rec)
         return rec
 
@@ -423,6 +446,9 @@ class RigRuntime:
             self.servo.neutral()  # first thing at every start, before anything can fail
             model, done = self.load()
             self._write({**self.header("learn"), "resume_from_episode": done})
+            if done >= total:
+                self._write({"type": "done", "episodes": done})
+                return results
             if done:
                 self.echo(f"resuming after episode {done} from {self.out / MODEL_NAME}")
             self.bring_up()
@@ -440,11 +466,15 @@ class RigRuntime:
                                                        self.cfg.learner.tol, self.cfg.learner.max_policy_iterations))
 
                 th = threading.Thread(target=work, name="policy-iteration")
+                # the loop thread gets the GIL back within 0.5 ms (default 5 ms) while both run
+                switch = sys.getswitchinterval()
+                sys.setswitchinterval(5e-4)
                 th.start()
                 try:
                     brake = self.brake()
                 finally:
                     th.join()
+                    sys.setswitchinterval(switch)
                 self.save(model, k)
                 st.update({"pi_iterations": info.get("iterations"), "pi_seconds": info.get("seconds"),
                            "brake_seconds": brake["seconds"]})

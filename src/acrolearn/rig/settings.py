@@ -204,6 +204,7 @@ class RuntimeSettings:
     brake_rest_energy: float = 0.05
     brake_rest_rate_dps: float = 1.0
     brake_rest_seconds: float = 1.0
+    brake_still_max_seconds: float = 20.0
     brake_max_seconds: float = 60.0
     settle_seconds: float = 0.5
     fsync_every_episode: bool = True
@@ -216,7 +217,8 @@ class RuntimeSettings:
         _num("runtime.brake_rest_energy", self.brake_rest_energy, 0, lo_open=True)
         _num("runtime.brake_rest_rate_dps", self.brake_rest_rate_dps, 0, lo_open=True)
         _num("runtime.brake_rest_seconds", self.brake_rest_seconds, 0)
-        _num("runtime.brake_max_seconds", self.brake_max_seconds, 0, lo_open=True)
+        _num("runtime.brake_still_max_seconds", self.brake_still_max_seconds, 0)
+        _num("runtime.brake_max_seconds", self.brake_max_seconds, self.brake_still_max_seconds, lo_open=True)
         _num("runtime.settle_seconds", self.settle_seconds, 0)
         if not isinstance(self.fsync_every_episode, bool):
             _fail("runtime.fsync_every_episode", f"must be true or false, got {self.fsync_every_episode!r}")

@@ -54,6 +54,7 @@ class Twin:
         self.bus = FakeMPU6050Bus(self.sensor_state, rs.imu, rs.twin, clock=clock.now,
                                   g=cfg.plant_params.g, advance=getattr(clock, "advance", None),
                                   rng=np.random.default_rng(rs.twin.seed))
+        self.plant.step(self.plant.u)  # compile / warm the plant's step before any deadline
         self.reset(math.radians(rs.twin.start_theta_deg), 0.0)
 
     def reset(self, theta: float, theta_d: float = 0.0, u: float | None = None):

@@ -73,6 +73,7 @@ def build_config(args):
 
 def cmd_train(args) -> int:
     from .analysis import summarize
+    from .encoder import n_states as encoded_states
     from .artifacts import OutputError, finish_out, prepare_out, write_run_dir
     from .engine import default_workers
 
@@ -121,7 +122,7 @@ def cmd_train(args) -> int:
         "runs": cfg.run.runs,
         "episodes": cfg.run.episodes,
         "steps_per_episode": cfg.run.steps_per_episode,
-        "n_states": cfg.grid.n_states,
+        "n_states": encoded_states(cfg),
         **summarize(lcs),
         "wall_seconds": wall,
         "workers": workers,
@@ -134,6 +135,18 @@ def cmd_train(args) -> int:
         "out": str(args.out) if args.out else None,
         "db": str(args.db) if args.db else None,
     }
+    if not args.no_greedy:
+        from .controllers import greedy_scores
+
+        # 600 s from the start distribution, scored over the last 300 s (shorter for short test episodes)
+        g_sec = min(600.0, max(2.0 * cfg.run.episode_seconds, 20.0))
+        g = greedy_scores(cfg, [r.model.policy for r in results], seconds=g_sec, last_seconds=g_sec / 2,
+                          workers=workers)
+        summary["greedy_score_per_run"] = [x["score"] for x in g]
+        summary["greedy_score_mean"] = float(np.mean(summary["greedy_score_per_run"]))
+        summary["greedy_score_std"] = float(np.std(summary["greedy_score_per_run"]))
+        summary["greedy_rms_mean"] = float(np.mean([x["rms"] for x in g]))
+        summary["greedy_window_s"] = [g_sec / 2, g_sec]
     if store is not None:
         from .store import StoreRuntimeError
 
@@ -225,6 +238,9 @@ def _print_summary(s):
     t.add_column("value", justify="right")
     t.add_row("final LC30 (mean ± σ over runs)", f"{s['final_lc30_mean']:.3f} ± {s['final_lc30_std']:.3f}")
     t.add_row("LC of episode 1 (mean ± σ)", f"{s['first_episode_lc_mean']:.2f} ± {s['first_episode_lc_std']:.2f}")
+    if "greedy_score_mean" in s:
+        t.add_row("greedy score of the final policies (mean ± σ)",
+                  f"{s['greedy_score_mean']:.3f} ± {s['greedy_score_std']:.3f}")
     t.add_row("wall time", f"{s['wall_seconds']:.1f} s")
     t.add_row("agent steps per second", f"{s['steps_per_second'] / 1e6:.2f} M ({s['workers']} workers)")
     t.add_row("time share: episodes / model update / policy iteration",
@@ -870,6 +886,8 @@ def make_parser() -> argparse.ArgumentParser:
     tr.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE", help="override any parameter")
     tr.add_argument("--workers", type=int, help="processes (default: all cores)")
     tr.add_argument("--db", help="also record the runs in this results database (DuckDB)")
+    tr.add_argument("--no-greedy", action="store_true",
+                    help="skip the greedy evaluation of each run's final policy (600 s, no exploration)")
     tr.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     tr.add_argument("--quiet", action="store_true", help="no progress bar")
     tr.set_defaults(func=cmd_train)

@@ -386,6 +386,22 @@ def evaluate(controller: Controller, cfg: Config, seconds: float = 1000.0, rng: 
             "seconds": seconds, "last_seconds": min(last_seconds, seconds)}
 
 
+def _greedy_job(spec):
+    policy, cfg_toml, seed, seconds, last = spec
+    cfg = Config.from_toml(cfg_toml)
+    return evaluate(TabularPolicy(policy, cfg), cfg, seconds, np.random.default_rng(seed), last_seconds=last)
+
+
+def greedy_scores(cfg: Config, policies, seconds: float = 600.0, last_seconds: float = 300.0, seed: int = 0,
+                  workers: int | None = None) -> list[dict]:
+    """:func:`evaluate` of each learned policy (no exploration), on all cores."""
+    from .compare import _map, _workers
+
+    text = cfg.to_toml()
+    return _map(_greedy_job, [(np.asarray(p), text, seed, seconds, last_seconds) for p in policies],
+                _workers(workers))
+
+
 def energy_after(cfg: Config, theta: float, theta_d: float) -> float:
     """The task energy at (theta, theta_d)."""
     from .tasks import task_array

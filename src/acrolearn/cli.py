@@ -817,6 +817,31 @@ def _compare_args(sp):
     sp.add_argument("--json", action="store_true")
 
 
+def cmd_reproduce_all(args) -> int:
+    """Every reproduce command into one database, then one report."""
+    db, out = args.db, Path(args.out)
+    parts = out.parent / f"{out.name}-parts"  # each command's own figures; the report replaces `out` whole
+    steps = [
+        ["reproduce", "simulation", "--db", db, "--out", str(parts / "simulation-paper"), "--runs", str(args.runs),
+         "--quiet"],
+        ["reproduce", "simulation", "--actuator", "physical", "--db", db, "--out", str(parts / "simulation-physical"),
+         "--runs", str(args.runs), "--quiet"],
+        ["reproduce", "smc", "--db", db, "--out", str(parts / "smc"), "--overwrite"],
+        ["reproduce", "rotation", "--db", db, "--out", str(parts / "rotation"), "--overwrite", "--runs",
+         str(args.runs)],
+        ["robustness", "--db", db, "--out", str(parts / "robustness"), "--overwrite"],
+        ["report", "--db", db, "--out", str(out)],
+    ]
+    for st in steps:
+        if args.workers:
+            st = st + ["--workers", str(args.workers)] if st[0] != "report" else st
+        print("acrolearn " + " ".join(st), file=sys.stderr)
+        code = main(st)
+        if code:
+            return code
+    return 0
+
+
 def cmd_reproduce_rotation(args) -> int:
     from .artifacts import OutputError, finish_out, prepare_out
     from .provenance import provenance
@@ -983,6 +1008,12 @@ def make_parser() -> argparse.ArgumentParser:
     rsm = rsub.add_parser("smc", help="the sliding-mode comparison, whole (both actuators), into --db and --out")
     _compare_args(rsm)
     rsm.set_defaults(func=cmd_compare, actuator="both")
+    rall = rsub.add_parser("all", help="every reproduce command (both actuators), one database, one report")
+    rall.add_argument("--db", default="results.duckdb")
+    rall.add_argument("--out", default="report")
+    rall.add_argument("--runs", type=int, default=10)
+    rall.add_argument("--workers", type=int)
+    rall.set_defaults(func=cmd_reproduce_all)
     rro = rsub.add_parser("rotation", help="train rotation control and evaluate it")
     rro.add_argument("--runs", type=int, default=10)
     rro.add_argument("--actuator", choices=["paper", "physical"], default="paper")

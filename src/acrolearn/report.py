@@ -350,7 +350,8 @@ def build_db_report(store, out: Path, actuators: list[str] | None = None) -> Pat
         studies = [s for s in studies if s["actuator"] in actuators]
     comparisons = {a: store.comparison(a) for a in (actuators or ("paper", "physical"))}
     comparisons = {a: c for a, c in comparisons.items() if c is not None}
-    if not studies and not comparisons:
+    robust = store.robustness_rows()
+    if not studies and not comparisons and not robust:
         raise ReportInputError(f"--db: {store.path} holds no study or training yet (run `acrolearn study run` or "
                                "`acrolearn train --db`)")
 
@@ -430,6 +431,8 @@ def build_db_report(store, out: Path, actuators: list[str] | None = None) -> Pat
                 {**provenance(), "actuator": act, "source": str(store.path), "claims": results},
                 default=_json_default, indent=1))
             body.extend(sections)
+        if robust:
+            body.append(_robustness_section(figs, robust))
         figs.flush()
         (stage / "index.html").write_text(_page("acrolearn report: the paper's simulation study", body,
                                                 str(store.path)))
@@ -465,6 +468,40 @@ def _comparison_section(figs: _Figures, res: dict, stage: Path) -> str:
     for n in names:
         stem = n[:-4]
         h.append(_Figures._html(stem, stem.replace("-", " ")))
+    return "".join(h)
+
+
+def _robustness_section(figs: _Figures, rows) -> str:
+    from .robustness import PERTURBATIONS
+    from .robustness import figures as rob_figures
+
+    res = {"scores": {}, "std": {}, "last_seconds": rows[0][6], "perturbations": {}}
+    acc: dict = {}
+    for ctrl, pert, level, name, seed, score, _ in rows:
+        acc.setdefault((ctrl, pert, name), []).append(score)
+        if pert in PERTURBATIONS:
+            res["perturbations"][pert] = PERTURBATIONS[pert]
+    for (ctrl, pert, name), vals in acc.items():
+        res["scores"].setdefault(ctrl, {}).setdefault(pert, {})[name] = float(np.mean(vals))
+        res["std"].setdefault(ctrl, {}).setdefault(pert, {})[name] = float(np.std(vals))
+    names = rob_figures(res, figs.dir)
+    h = ["<h2 id='robustness'>Robustness: every controller under plant changes it was not trained for</h2>",
+         f"<p>Score: greedy mean reward per step over the last {res['last_seconds']:g} s, mean over start seeds. "
+         "Each controller was trained or tuned at the nominal plant and is not retrained.</p>"]
+    for pert in res["perturbations"]:
+        what, unit, levels = PERTURBATIONS[pert]
+        from .robustness import level_name
+
+        heads = [level_name(pert, lv) for lv in levels]
+        h.append(f"<h4>{html.escape(pert)}: {html.escape(what)} [{html.escape(unit)}]</h4><table><tr><th>controller"
+                 "</th>" + "".join(f"<th>{html.escape(x)}</th>" for x in heads) + "</tr>")
+        for ctrl, per in res["scores"].items():
+            if pert in per:
+                h.append(f"<tr><td>{html.escape(ctrl)}</td>" + "".join(
+                    f"<td class=num>{_fmt(per[pert].get(x))}</td>" for x in heads) + "</tr>")
+        h.append("</table>")
+    for n in names:
+        h.append(_Figures._html(n[:-4], n[:-4].replace("-", " ")))
     return "".join(h)
 
 

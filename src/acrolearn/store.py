@@ -403,8 +403,21 @@ class Store:
             self._rollback()
             raise _classify(e, self.path) from None
 
+    def has_table(self, name: str) -> bool:
+        """Whether the database has a table (an older database opened read-only may lack newer ones)."""
+        return bool(self.con.execute("SELECT count(*) FROM information_schema.tables WHERE table_name = ?",
+                                     [name]).fetchall()[0][0])
+
+    def robustness_rows(self) -> list[tuple]:
+        if not self.has_table("robustness"):
+            return []
+        return self.con.execute("SELECT controller, perturbation, level, level_name, seed, score, last_seconds "
+                                "FROM robustness ORDER BY controller, perturbation, level, seed").fetchall()
+
     def comparison(self, actuator: str) -> dict | None:
         """The stored comparison of one actuator in the shape of compare.run_comparison's result."""
+        if not self.has_table("comparisons"):
+            return None
         cur = self.con.execute("SELECT * FROM comparisons WHERE actuator = ? ORDER BY level, controller, start_seed, "
                                "policy_run", [actuator])
         names = [d[0] for d in cur.description]

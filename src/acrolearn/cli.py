@@ -992,6 +992,10 @@ def make_parser() -> argparse.ArgumentParser:
     _compare_args(cs)
     cs.set_defaults(func=cmd_compare)
 
+    from .rig.cli import add_rig_parser
+
+    add_rig_parser(sub, _Parser)
+
     rp = sub.add_parser("report", help="write a static HTML report (figures, tables, claims)")
     rp.add_argument("--db", help="results database")
     rp.add_argument("--run", help="one `acrolearn train --out` folder")

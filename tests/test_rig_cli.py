@@ -26,7 +26,7 @@ def test_check_twin_passes_everything(capsys):
     r = json.loads(out)
     names = [i["name"] for i in r["items"]]
     assert names == ["imu found", "imu configured", "gyro bias and noise", "accelerometer at rest", "sample rate",
-                     "servo sweep"]
+                     "servo sweep", "imu axes agree"]
     assert r["ok"] and all(i["ok"] and i["fix"] == "" for i in r["items"])
 
 
@@ -116,3 +116,24 @@ def test_runtime_runs_on_cpython_without_numba_or_the_training_extras(tmp_path):
     assert p.returncode == 0, p.stderr
     assert "episode   1:" in p.stdout
     assert (tmp_path / "r" / "model.npz").exists()
+
+
+@pytest.mark.parametrize("wrong,item,fix", [
+    ({"gyro_axis": "-z"}, "imu axes agree", "flip imu.gyro_axis"),
+    ({"radial_axis": "-x"}, "accelerometer at rest", "at 180 deg flip imu.radial_axis"),
+    ({"radial_axis": "+y", "tangential_axis": "+x"}, "accelerometer at rest", "swap imu.radial_axis"),
+])
+def test_check_catches_a_wrong_axis_mapping(wrong, item, fix):
+    """The twin's sensor is mounted as rig-default.toml says; the runtime is told otherwise."""
+    from acrolearn.rig.check import run_check
+    from acrolearn.rig.devices import open_devices
+    from acrolearn.rig.runtime import RigRuntime
+    from acrolearn.rig.settings import learn_config, load_settings, replace_section
+
+    rs = load_settings()
+    cfg = learn_config(rs)
+    d = open_devices(rs, "twin", cfg)
+    told = replace_section(rs, "imu", **wrong)
+    items = {i.name: i for i in run_check(RigRuntime(told, cfg, d))}
+    assert not items[item].ok and fix in items[item].fix
+    assert items["imu found"].ok and items["servo sweep"].ok

@@ -6,7 +6,7 @@ import math
 from dataclasses import asdict, dataclass
 
 from .devices import DEVICE_ERRORS
-from .estimation import still_bias
+from .estimation import accel_angle, still_bias, wrap_pi
 
 
 @dataclass
@@ -18,7 +18,7 @@ class Item:
 
 
 def run_check(rt) -> list[Item]:
-    """IMU found and configured, gyro bias and noise, accelerometer at rest, sample rate, servo sweep."""
+    """IMU found and configured, gyro bias and noise, accelerometer at rest, sample rate, servo sweep, IMU axes."""
     rs = rt.rs
     items: list[Item] = []
     imu = rt.imu
@@ -51,7 +51,6 @@ def run_check(rt) -> list[Item]:
     rt.loop.start()
     samples = []
     n = int(round(rs.estimation.still_seconds / rs.imu.period))
-    errors0 = imu.errors
     try:
         for _ in range(n):
             rt.loop.wait()
@@ -63,12 +62,18 @@ def run_check(rt) -> list[Item]:
     add("gyro bias and noise", res.accepted and not res.reason.startswith("|accel|"),
         f"bias {math.degrees(res.bias):+.2f} deg/s, noise {math.degrees(res.std):.3f} deg/s rms over {res.n} samples",
         res.reason or "hold link 1 still during the check")
-    add("accelerometer at rest", 0.95 * 9.81 < res.accel_norm < 1.05 * 9.81,
-        f"|f| = {res.accel_norm:.3f} m/s^2, theta = {math.degrees(res.theta0):.1f} deg",
-        "|f| should be g at rest: check imu.accel_range_g, or the sensor is damaged")
+    th0 = math.degrees(wrap_pi(res.theta0))
+    g_ok = 0.95 * 9.81 < res.accel_norm < 1.05 * 9.81
+    add("accelerometer at rest", g_ok and abs(th0) < 10.0,
+        f"|f| = {res.accel_norm:.3f} m/s^2, theta = {th0:.1f} deg",
+        "|f| should be g at rest: check imu.accel_range_g, or the sensor is damaged" if not g_ok else
+        "link 1 hangs at rest at theta = 0: at 180 deg flip imu.radial_axis, at +-90 deg swap "
+        "imu.radial_axis and imu.tangential_axis (or let link 1 come to rest and retry)")
+    bias = res.bias
     # 5. sample rate
     rt.loop.start()
     t0 = rt.clock.now()
+    errors0 = imu.errors
     n = int(round(1.0 / rs.imu.period))
     try:
         for _ in range(n):
@@ -81,8 +86,9 @@ def run_check(rt) -> list[Item]:
     rate = n / el if el > 0 else float("inf")
     errs = imu.errors - errors0
     jit = rt.loop.jitter()
-    add("sample rate", rt.loop.overruns == 0 and abs(rate / rs.imu.sample_rate_hz - 1) < 0.02 and errs <= 0.01 * 2 * n,
-        f"{rate:.1f} Hz of {rs.imu.sample_rate_hz:g} Hz, {rt.loop.overruns} overruns, {errs} I2C errors, "
+    add("sample rate", rt.loop.overruns == 0 and abs(rate / rs.imu.sample_rate_hz - 1) < 0.02 and errs <= 0.01 * n,
+        f"{rate:.1f} Hz of {rs.imu.sample_rate_hz:g} Hz over 1 s, {rt.loop.overruns} overruns, {errs} I2C errors "
+        f"(retried; at most 1 % passes), "
         f"lateness p99 {jit['late_p99_ms']:.2f} ms",
         "set the I2C bus to 400 kHz (dtparam=i2c_arm_baudrate=400000), shorten the wires, or lower imu.sample_rate_hz")
     # 6. servo sweep
@@ -92,6 +98,7 @@ def run_check(rt) -> list[Item]:
     legs = [(m.neutral, m.u_min), (m.u_min, m.u_max), (m.u_max, m.neutral)]
     worst = 0.0
     readback = 0.0
+    sweep = []  # IMU samples during the sweep: link 1 reacts to link 2's weight moving
     try:
         rt.loop.start()
         for a, b in legs:
@@ -103,10 +110,10 @@ def run_check(rt) -> list[Item]:
                     readback = max(readback, abs(p - m.pulse(u)))
                 for _ in range(frames):
                     rt.loop.wait()
-                    imu.read()
+                    sweep.append(imu.read())
             for _ in range(int(round(0.5 / rs.imu.period))):  # settle at the end of the leg
                 rt.loop.wait()
-                imu.read()
+                sweep.append(imu.read())
             if rt.twin is not None:
                 worst = max(worst, abs(rt.twin.truth()["u"] - b))
     except DEVICE_ERRORS as e:
@@ -122,7 +129,49 @@ def run_check(rt) -> list[Item]:
         value += "; watch it: link 2 must move smoothly over its whole range"
     add("servo sweep", ok, value, "the elbow did not follow: check the supply (5-6 V, >= 2 A), servo.pulse_* "
         "limits; if it moves the wrong way, swap servo.pulse_at_u_min_us and pulse_at_u_max_us")
+    items.append(axes_item(sweep, rs.imu, bias))
     return items
+
+
+def axes_item(samples, imu, bias) -> Item:
+    """Gyro and accelerometer agree on link 1's motion during the sweep (sign and scale of the axes).
+
+    The gyro's integral theta_g and the accelerometer's angle theta_a (corrected for the
+    sensor's acceleration) must move together: the slope of theta_a against theta_g is 1.
+    A negative slope is a flipped imu.gyro_axis (or tangential axis), another scale a wrong
+    range or axis.
+    """
+    name = "imu axes agree"
+    if len(samples) < 20:
+        return Item(name, False, f"{len(samples)} samples", "run the servo sweep")
+    tg, ta = [0.0], [0.0]
+    w_prev = samples[0].axis(imu.gyro_axis, "g") - bias
+    a0 = None
+    for s0, s1 in zip(samples, samples[1:]):
+        w = s1.axis(imu.gyro_axis, "g") - bias
+        dt = s1.t - s0.t
+        wd = (w - w_prev) / dt if dt > 0 else 0.0
+        tg.append(tg[-1] + 0.5 * (w + w_prev) * dt)
+        a = accel_angle(s1.axis(imu.radial_axis, "a"), s1.axis(imu.tangential_axis, "a"), w, wd, imu.radius)
+        a0 = a if a0 is None else a0
+        ta.append(wrap_pi(a - a0))
+        w_prev = w
+    tg, ta = tg[1:], ta[1:]
+    motion = math.degrees(max(abs(x) for x in ta))
+    if motion < 2.0:
+        return Item(name, False, f"link 1 moved only {motion:.1f} deg during the sweep",
+                    "nothing to compare: check that link 1 swings freely (the sweep should move it by several deg)")
+    gm = sum(tg) / len(tg)
+    am = sum(ta) / len(ta)
+    sxy = sum((x - gm) * (y - am) for x, y in zip(tg, ta))
+    sxx = sum((x - gm) ** 2 for x in tg)
+    k = sxy / sxx if sxx > 0 else 0.0
+    ok = 0.8 < k < 1.25
+    fix = ("the gyro turns the other way than the accelerometer angle: flip imu.gyro_axis (e.g. +z -> -z)"
+           if k < 0 else "gyro and accelerometer disagree in scale: check imu.gyro_axis, imu.tangential_axis, "
+           "imu.radius and the ranges")
+    return Item(name, ok, f"link 1 moved {motion:.1f} deg; accelerometer angle / gyro angle = {k:.3f}",
+                "" if ok else fix)
 
 
 def items_json(items: list[Item]) -> list[dict]:

@@ -35,7 +35,7 @@ def add_rig_parser(subparsers, parser_class=argparse.ArgumentParser):
     """Add ``rig check|calibrate|learn`` to ``subparsers`` (sub-parsers made with ``parser_class``)."""
     rg = subparsers.add_parser("rig", help="the physical rig (Raspberry Pi + MPU-6050 + servo) or its digital twin")
     rsub = rg.add_subparsers(dest="rig_cmd", parser_class=parser_class)
-    ck = rsub.add_parser("check", help="bring-up: IMU, gyro bias and noise, sample rate, servo sweep")
+    ck = rsub.add_parser("check", help="bring-up: IMU, gyro bias and noise, sample rate, servo sweep, IMU axes")
     _common(ck)
     ck.set_defaults(func=cmd_check)
     ca = rsub.add_parser("calibrate", help="c_exp from a free swing (Eq. expFactor)")
@@ -111,7 +111,7 @@ def cmd_check(args) -> int:
             pass
     finally:
         dev.close()
-    ok = all(i.ok for i in items) and len(items) >= 6
+    ok = all(i.ok for i in items) and len(items) >= 7
     if args.json:
         print(json.dumps({"device": args.device, "ok": ok, "items": items_json(items)}, indent=2))
     else:
@@ -146,8 +146,7 @@ def cmd_calibrate(args) -> int:
         dev.servo.neutral()
     finally:
         dev.close()
-    full = 32767 / {250: 131.0, 500: 65.5, 1000: 32.8, 2000: 16.4}[rs.imu.gyro_range_dps] * math.pi / 180
-    res = c_exp_from_swing(t, th, om, rs.calibration, gyro_full_scale=full)
+    res = c_exp_from_swing(t, th, om, rs.calibration, gyro_full_scale=dev.imu.gyro_full_scale)
     out = {"device": args.device, "c_exp": res.c_exp, "c_spread": res.c_spread, "half_swings": res.pairs,
            "theta_meas_deg": res.theta_meas_deg, "thetad_meas": res.thetad_meas, "H_theta0": res.H_theta0,
            "paper_c_exp": 7.06, "start_angle_deg": math.degrees(still.theta0 if still.theta0 < math.pi

@@ -88,6 +88,16 @@ def test_calibrate_on_the_twin(capsys, tmp_path):
     assert code == 1 and "calibration: no swing" in err
 
 
+def test_the_main_cli_runs_rig(capsys):
+    from acrolearn.cli import main as acrolearn_main
+
+    assert acrolearn_main(["rig", "check", "--device", "twin", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["ok"]
+    assert acrolearn_main(["rig", "check", "--set", "servo.gpio=99"]) == 2
+    err = capsys.readouterr().err
+    assert "servo.gpio: must be <= 53" in err and err.count("\n") == 1
+
+
 def test_hooks_into_the_main_parser():
     from acrolearn.cli import UsageError, _Parser
 

@@ -87,15 +87,27 @@ def test_status_json_and_export(reference, tmp_path):
     assert pq.read_table(out / "configurations.parquet").num_rows == 5
 
 
+def _db_bytes(db):
+    return sum(p.stat().st_size for p in (db, db.with_name(db.name + ".wal")) if p.exists())
+
+
+def _wait_for_commit(db, proc, before, timeout=120.0):
+    """Wait until the runner has written to the database (a commit) or has ended."""
+    t_end = time.monotonic() + timeout
+    while proc.poll() is None and _db_bytes(db) <= before and time.monotonic() < t_end:
+        time.sleep(0.02)
+
+
 def test_resume_after_sigkill_gives_identical_database(reference, tmp_path):
     db = tmp_path / "killed.duckdb"
     rng = np.random.default_rng(7)
     args = [sys.executable, "-m", "acrolearn", "study", "run", "mass", "--db", str(db), "--quiet", *SMALL]
     kills = 0
-    # random moments within an uninterrupted run's duration (start-up included)
-    for delay in rng.uniform(0.2, 0.9, size=3) * REF_SECONDS[0]:
+    for extra in rng.uniform(0.0, 0.3, size=3):
+        before = _db_bytes(db) + (0 if db.exists() else 1 << 20)  # the first commits create the file
         p = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        time.sleep(delay)
+        _wait_for_commit(db, p, before if db.exists() else 0)
+        time.sleep(extra * REF_SECONDS[0])  # then a random moment: between commits, or inside one
         if p.poll() is None:
             p.send_signal(signal.SIGKILL)
             kills += 1

@@ -96,7 +96,7 @@ def _workers(workers):
 
 # ----------------------------------------------------------------------------- tuning
 def tune(kind: str, actuator: str, levels=LEVELS, seeds=TUNE_SEEDS, seconds: float = TUNE_SECONDS,
-         grid: dict | None = None, workers: int | None = None) -> dict:
+         grid: dict | None = None, workers: int | None = None, overrides: dict | None = None) -> dict:
     """Grid search of a controller's gains: the mean over levels and tuning starts of the
     RMS of (h - H_d)/alpha over the second half of each run (lower is better)."""
     if kind not in GRIDS:
@@ -108,7 +108,7 @@ def tune(kind: str, actuator: str, levels=LEVELS, seeds=TUNE_SEEDS, seconds: flo
     specs = []
     for p in combos:
         for lev in levels:
-            cfg = level_config(lev, actuator).to_toml()
+            cfg = level_config(lev, actuator, overrides=overrides).to_toml()
             for s in seeds:
                 specs.append((kind, p, cfg, h0, s, seconds, seconds / 2, None))
     res = _map(_job_metrics, specs, _workers(workers))

@@ -353,6 +353,14 @@ def controller_energy(trajs: Mapping[str, Mapping[str, np.ndarray]], target: flo
     return fig
 
 
+def _wrapped_deg(theta, theta_d):
+    """theta in (-180, 180] deg and theta_d, with the line broken (NaN) where theta wraps."""
+    th = (np.degrees(np.asarray(theta, dtype=float)) + 180.0) % 360.0 - 180.0
+    om = np.asarray(theta_d, dtype=float)
+    cut = np.nonzero(np.abs(np.diff(th)) > 180)[0] + 1
+    return np.insert(th, cut, np.nan), np.insert(om, cut, np.nan)
+
+
 def phase_portrait(trajs: Mapping[str, Mapping[str, np.ndarray]], orbit: tuple[np.ndarray, np.ndarray] | None = None,
                    title: str = "Phase portrait", last_seconds: float | None = None) -> Figure:
     """theta_d over theta (wrapped to (-180, 180] deg) of several controllers, with the
@@ -365,20 +373,9 @@ def phase_portrait(trajs: Mapping[str, Mapping[str, np.ndarray]], orbit: tuple[n
     for label, tr in trajs.items():
         t = np.asarray(tr["t"])
         m = t >= (t[-1] - last_seconds) if last_seconds else np.ones_like(t, dtype=bool)
-        th = (np.degrees(np.asarray(tr["theta"])[m]) + 180.0) % 360.0 - 180.0
-        om = np.asarray(tr["theta_d"])[m]
-        # break the line where theta wraps
-        jump = np.abs(np.diff(th)) > 180
-        th = np.insert(th, np.nonzero(jump)[0] + 1, np.nan)
-        om = np.insert(om, np.nonzero(jump)[0] + 1, np.nan)
-        ax.plot(th, om, lw=0.6, label=label)
+        ax.plot(*_wrapped_deg(np.asarray(tr["theta"])[m], np.asarray(tr["theta_d"])[m]), lw=0.6, label=label)
     if orbit is not None:
-        oth = (np.degrees(np.asarray(orbit[0])) + 180.0) % 360.0 - 180.0
-        oom = np.asarray(orbit[1])
-        jump = np.abs(np.diff(oth)) > 180
-        oth = np.insert(oth, np.nonzero(jump)[0] + 1, np.nan)
-        oom = np.insert(oom, np.nonzero(jump)[0] + 1, np.nan)
-        ax.plot(oth, oom, color="tab:red", ls="--", lw=1.2, label="target orbit")
+        ax.plot(*_wrapped_deg(orbit[0], orbit[1]), color="tab:red", ls="--", lw=1.2, label="target orbit")
     ax.set_xlabel("θ [deg]")
     ax.set_ylabel("θ̇ [rad/s]")
     ax.set_xlim(-180, 180)

@@ -192,7 +192,13 @@ def policy_matrix(succ, cnt, nk, nsa, rsum, policy, gamma, n_actions, indptr, in
 
 @njit
 def evaluate_iterative(succ, cnt, nk, nsa, rsum, policy, gamma, n_actions, v, tol, max_sweeps):
-    """Gauss-Seidel policy evaluation, warm-started from ``v``, until max |delta v| < tol."""
+    """Gauss-Seidel policy evaluation, warm-started from ``v``, until max |delta v| < tol.
+
+    Each update solves state s's own equation exactly, self-transitions included:
+    v(s) = (R + gamma sum_{s' != s} N(s, a, s') v(s')) / (N(s, a) - gamma N(s, a, s)), so a
+    state that mostly stays in its cell (a cell spans many control steps) converges in one
+    update instead of geometrically.
+    """
     ns = v.shape[0]
     sweeps = 0
     for it in range(max_sweeps):
@@ -204,9 +210,14 @@ def evaluate_iterative(succ, cnt, nk, nsa, rsum, policy, gamma, n_actions, v, to
                 new = 0.0
             else:
                 acc = 0.0
+                self_cnt = 0.0
                 for j in range(nk[sa]):
-                    acc += cnt[sa, j] * v[succ[sa, j]]
-                new = (rsum[sa] + gamma * acc) / n
+                    s2 = succ[sa, j]
+                    if s2 == s:
+                        self_cnt += cnt[sa, j]
+                    else:
+                        acc += cnt[sa, j] * v[s2]
+                new = (rsum[sa] + gamma * acc) / (n - gamma * self_cnt)
             d = abs(new - v[s])
             if d > delta:
                 delta = d
@@ -493,6 +504,9 @@ BAND_MAX = 16384  # largest kl * ku for the band solver; wider bands go to Super
 
 
 # ----------------------------------------------------------------------------- model
+ITERATIVE_CHUNK_SWEEPS = 32  # sweeps between improvements in iterative (modified) policy iteration
+
+
 class TabularModel:
     """Counts, values and policy of the paper's learner for ``n_states`` x ``n_actions``."""
 
@@ -616,6 +630,22 @@ class TabularModel:
         t0 = time.perf_counter()
         sweeps = 0
         it = 0
+        if method == "iterative":
+            # modified policy iteration: improve after at most CHUNK_SWEEPS sweeps; stop when
+            # the policy is stable *and* its evaluation has converged (max |delta v| < tol),
+            # the same end point as evaluating every policy to the tolerance, reached with
+            # fewer sweeps spent on policies that are about to change
+            k = 0
+            while k < max_iter:
+                n = self.evaluate(gamma, method, tol, max_sweeps=ITERATIVE_CHUNK_SWEEPS)
+                sweeps += n
+                converged = n < ITERATIVE_CHUNK_SWEEPS
+                changed = improve_policy(self.q(gamma), self.policy)
+                if changed:
+                    k += 1
+                elif converged:
+                    break
+            return {"iterations": k + 1, "sweeps": sweeps, "seconds": time.perf_counter() - t0}
         for it in range(1, max_iter + 1):
             sweeps += self.evaluate(gamma, method, tol)
             q = self.q(gamma)

@@ -247,3 +247,29 @@ def test_ray_address_not_answering_exit_1(tmp_path):
             env={"RAY_gcs_rpc_server_connect_timeout_s": "3"}, timeout=200)
     assert r.returncode == 1, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "--address" in r.stderr
+
+
+def test_ctrl_c_inside_a_store_call_arrives_after_it(tmp_path):
+    """Ctrl-C during a DuckDB statement is held back and raised once the store call is done."""
+    cfg = load_preset("ico")
+    with Store(tmp_path / "s.duckdb") as s:
+        cid = s.register_config(cfg)
+        real = s.con
+        calls = []
+
+        class Interrupting:
+            def execute(self, *a, **k):
+                os.kill(os.getpid(), signal.SIGINT)  # the handler runs during this call
+                calls.append(a[0])
+                return real.execute(*a, **k)
+
+            def __getattr__(self, name):
+                return getattr(real, name)
+
+        s.con = Interrupting()
+        with pytest.raises(KeyboardInterrupt):
+            s.done_runs(cid)
+        s.con = real
+        assert len(calls) == 1  # the statement ran to its end before the interrupt
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        assert s.done_runs(cid) == set()

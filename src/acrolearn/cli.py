@@ -11,6 +11,7 @@ import argparse
 import json
 import math
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -1032,17 +1033,30 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    parser = make_parser()
+    """The command line. Ctrl-C at any moment (parsing, opening a database, printing the summary)
+    ends with one line and exit status 130; the commands that write save what they finished."""
     try:
-        args = parser.parse_args(argv)
-    except UsageError as e:
-        print(f"acrolearn: error: {e}", file=sys.stderr)
-        return 2
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 2
-    return args.func(args)
+        parser = make_parser()
+        try:
+            args = parser.parse_args(argv)
+        except UsageError as e:
+            print(f"acrolearn: error: {e}", file=sys.stderr)
+            return 2
+        if not getattr(args, "func", None):
+            parser.print_help()
+            return 2
+        return args.func(args)
+    except KeyboardInterrupt:
+        return _err("interrupted; every finished run is saved; run the same command to finish", 130)
+
+
+def entry() -> None:
+    """The ``acrolearn`` console script: `main`, then an exit that a late Ctrl-C cannot turn
+    into a traceback (the work is done and saved by then)."""
+    rc = main()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    sys.exit(rc)
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    entry()

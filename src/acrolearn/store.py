@@ -110,6 +110,61 @@ _SCHEMA = [
 _LATER_DEFAULTS = {"learner": {"elbow_cells": 1, "elbow_memory": "none", "hold_steps": 1, "epsilon_decay": 0.0}}
 
 
+class _Shield:
+    """Ctrl-C is held back while the store talks to DuckDB and raised when it is done.
+
+    A KeyboardInterrupt raised inside a DuckDB call surfaces as some DuckDB or Python error
+    ("Query interrupted", a failed Arrow scan); held back, it arrives as a KeyboardInterrupt
+    between two statements, with every committed run intact and nothing half-written.
+    Only the main thread's default handler is replaced, and only while a store call runs.
+    """
+
+    depth = 0
+    pending = False
+    previous = None
+
+    @classmethod
+    def _handler(cls, signum, frame):
+        cls.pending = True
+
+    @classmethod
+    def enter(cls):
+        import signal
+        import threading
+
+        if cls.depth == 0 and threading.current_thread() is threading.main_thread():
+            if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+                cls.previous = signal.signal(signal.SIGINT, cls._handler)
+        cls.depth += 1
+
+    @classmethod
+    def exit(cls):
+        import signal
+
+        cls.depth -= 1
+        if cls.depth == 0 and cls.previous is not None:
+            signal.signal(signal.SIGINT, cls.previous)
+            cls.previous = None
+            if cls.pending:
+                cls.pending = False
+                raise KeyboardInterrupt
+
+
+def _shielded(fn):
+    import functools
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        _Shield.enter()
+        try:
+            out = fn(*args, **kwargs)
+        finally:
+            _Shield.exit()
+        return out
+
+    return wrapper
+
+
 def _one(cur):
     """The first row of a result (or None), reading it to the end (DuckDB wants results finished)."""
     rows = cur.fetchall()
@@ -135,6 +190,8 @@ def config_id(cfg: Config) -> str:
 
 def _classify(e: Exception, path: Path) -> Exception:
     msg = str(e)
+    if type(e).__name__ == "InterruptException" or msg.startswith("Query interrupted"):
+        return KeyboardInterrupt()  # Ctrl-C inside a query: DuckDB rolled the transaction back
     low = msg.lower()
     if "lock" in low:
         return StoreRuntimeError(f"database {path} is locked by another process (one writer at a time)")
@@ -564,3 +621,9 @@ class Store:
         rows = self.con.execute(f"SELECT {sel} FROM {table} ORDER BY {sel}").fetchall()
         # NaN != NaN: compare them as a marker
         return [tuple("NaN" if isinstance(x, float) and x != x else x for x in r) for r in rows]
+
+
+for _name, _fn in list(vars(Store).items()):
+    if callable(_fn) and (not _name.startswith("__") or _name in ("__init__", "__exit__")):
+        setattr(Store, _name, _shielded(_fn))
+del _name, _fn

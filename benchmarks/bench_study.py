@@ -43,7 +43,7 @@ def main():
     db = Path(args.db) if args.db else tmp / "study.duckdb"
     report = Path(args.report) if args.report else tmp / "report"
     workers = args.workers or default_workers()
-    names = list(list_studies())
+    names = list(list_studies(paper_only=True))
     t0 = time.perf_counter()
     with Store(db) as store:
         pl = plan(store, names, args.actuator, args.runs, _overrides(args.set), workers=workers)

@@ -122,3 +122,27 @@ def test_run_folder_report_and_bad_inputs(tmp_path):
         assert r.returncode == 2, (args, r.stderr)
         assert len(r.stderr.strip().splitlines()) == 1
         assert not bad.exists()
+
+
+def test_general_study_section_compares_the_learners_on_both_actuators(tmp_path):
+    db = tmp_path / "g.duckdb"
+    ov = {"run.episodes": 2, "run.episode_seconds": 3.0}
+    with Store(db) as s:
+        for act in ("paper", "physical"):
+            run_studies(s, ["general"], act, runs=1, overrides=ov, workers=1)
+    r = subprocess.run([sys.executable, "-m", "acrolearn", "report", "--db", str(db), "--out", str(tmp_path / "rep")],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    page = (tmp_path / "rep" / "index.html").read_text()
+    sec = page[page.index("<h2 id='general'>"):]
+    assert "figures/general-learners-lc-bands.png" in sec
+    # the ablation table: every configuration of the study, a final LC30 under each actuator
+    for label in ("ico", "ico-physical", "ico-physical-no-elbow", "ico-physical-no-direction",
+                  "ico-physical-no-hold", "ico-physical-no-decay"):
+        assert f"<b>{label}</b>" in sec
+    assert "final LC30, paper actuator" in sec and "final LC30, physical actuator" in sec
+    assert len(re.findall(r"-?\d+\.\d{3} ± \d+\.\d{3} \(1 run\)", sec)) == 12
+    # `reproduce simulation` runs the paper's tables only
+    from acrolearn.studies import list_studies
+
+    assert "general" in list_studies() and "general" not in list_studies(paper_only=True)

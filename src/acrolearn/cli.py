@@ -278,7 +278,8 @@ def cmd_study_list(args) -> int:
 
     studies = list_studies()
     if args.json:
-        print(json.dumps({k: {"title": v.title, "configs": list(v.configs)} for k, v in studies.items()}, indent=2))
+        print(json.dumps({k: {"title": v.title, "configs": list(v.configs), "paper": v.paper}
+                          for k, v in studies.items()}, indent=2))
         return 0
     for k, v in studies.items():
         print(f"{k}: {v.title}\n    {', '.join(v.configs)}")
@@ -288,8 +289,8 @@ def cmd_study_list(args) -> int:
 def _study_names(name):
     from .studies import get_study, list_studies
 
-    if name == "all":
-        return list(list_studies())
+    if name == "all":  # the paper's four tables
+        return list(list_studies(paper_only=True))
     get_study(name)
     return [name]
 
@@ -516,7 +517,7 @@ def cmd_reproduce(args) -> int:
     from .store import StoreInputError, StoreRuntimeError
     from .studies import list_studies
 
-    names = list(list_studies())
+    names = list(list_studies(paper_only=True))
     code, summary = run_studies_cli(names, args, title="simulation study")
     if code:
         return code
@@ -827,6 +828,8 @@ def cmd_reproduce_all(args) -> int:
          "--quiet"],
         ["reproduce", "simulation", "--actuator", "physical", "--db", db, "--out", str(parts / "simulation-physical"),
          "--runs", str(args.runs), "--quiet"],
+        ["study", "run", "general", "--actuator", "paper", "--db", db, "--runs", str(args.runs), "--quiet"],
+        ["study", "run", "general", "--actuator", "physical", "--db", db, "--runs", str(args.runs), "--quiet"],
         ["reproduce", "smc", "--db", db, "--out", str(parts / "smc"), "--overwrite"],
         ["reproduce", "rotation", "--db", db, "--out", str(parts / "rotation"), "--overwrite", "--runs",
          str(args.runs)],
@@ -924,7 +927,7 @@ def make_parser() -> argparse.ArgumentParser:
     sl.add_argument("--json", action="store_true")
     sl.set_defaults(func=cmd_study_list)
     sr = ssub.add_parser("run", help="run (or finish) every configuration of a study")
-    sr.add_argument("name", help="study name (see `acrolearn study list`), or 'all'")
+    sr.add_argument("name", help="study name (see `acrolearn study list`), or 'all' (the paper's four)")
     _study_run_args(sr)
     sr.set_defaults(func=cmd_study_run)
     ss = ssub.add_parser("status", help="what is done")

@@ -259,7 +259,7 @@ def _config_table(rows: list[ConfigData], planned: int | None) -> str:
         first = f"{np.nanmean(d.lc[:, 0]):.2f}" if d.lc.size else "—"
         exits = f"{np.nanmean(d.exits[:, -30:]):.2f}" if d.exits.size else "—"
         h.append(f"<tr><td><b>{html.escape(d.label)}</b></td><td>{html.escape(c.description)}</td>"
-                 f"<td class=num>{c.grid.n_states}</td><td>{html.escape(', '.join(c.actuator.actions))}</td>"
+                 f"<td class=num>{n_states_of(c)}</td><td>{html.escape(', '.join(c.actuator.actions))}</td>"
                  f"<td class=num>{c.run.episodes} × {c.run.episode_seconds:g}</td><td class=num>{runs}</td>"
                  f"<td class=num>{lc}</td><td class=num>{best}</td><td class=num>{first}</td>"
                  f"<td class=num>{exits}</td></tr>")
@@ -367,6 +367,10 @@ def build_db_report(store, out: Path, actuators: list[str] | None = None) -> Pat
                 if s["actuator"] == act:
                     toc.append(f"<li><a href='#{_slug(s['study'] + '-' + act)}'>{html.escape(s['study'])} "
                                f"({act})</a></li>")
+        if any(s["study"] == "general" for s in studies):
+            toc.append("<li><a href='#general'>the general learner beside the paper's</a></li>")
+        if robust:
+            toc.append("<li><a href='#robustness'>robustness</a></li>")
         toc.append("</ul>")
         body.append("".join(toc))
         for act in acts:
@@ -431,6 +435,9 @@ def build_db_report(store, out: Path, actuators: list[str] | None = None) -> Pat
                 {**provenance(), "actuator": act, "source": str(store.path), "claims": results},
                 default=_json_default, indent=1))
             body.extend(sections)
+        general = [s for s in studies if s["study"] == "general"]
+        if general:
+            body.append(_general_section(figs, store, general))
         if robust:
             body.append(_robustness_section(figs, robust))
         figs.flush()
@@ -469,6 +476,65 @@ def _comparison_section(figs: _Figures, res: dict, stage: Path) -> str:
         stem = n[:-4]
         h.append(_Figures._html(stem, stem.replace("-", " ")))
     return "".join(h)
+
+
+_LEARNERS = {"ico": "paper's learner", "ico-physical": "general learner"}
+
+
+def _general_section(figs: _Figures, store, studies: list[dict]) -> str:
+    """The general learner beside the paper's on both actuator models, and the ablation table
+    (study ``general``, run under each actuator)."""
+    from .analysis import episodes_to_threshold
+
+    data: dict[tuple[str, str], ConfigData] = {}
+    for s in studies:
+        for label, cid in store.study_members("general", s["actuator"]):
+            d = db_config_data(store, label, cid, s["runs_planned"])
+            if d.lc.size:
+                data[(label, s["actuator"])] = d
+    acts = sorted({a for _, a in data})
+    h = ["<h2 id='general'>Beyond the paper: the general learner beside the paper's learner</h2>",
+         "<p>Study <code>general</code> (<code>presets/studies.toml</code>), run under each actuator model. "
+         "The paper's learner is the ICO; the general learner is <code>ico-physical</code> (elbow cell and "
+         "direction in the state, 100 ms decisions, decaying ε; docs/general-learner.md). The ablation switches "
+         "one of its ingredients off at a time.</p>"]
+    curves = {f"{_LEARNERS[lab]}, {act} actuator": d.lc for (lab, act), d in sorted(data.items())
+              if lab in _LEARNERS}
+    if curves:
+        fig = plots.lc_bands(curves, "The paper's learner and the general learner on both actuator models")
+        h.append(figs.save(fig, "general-learners-lc-bands",
+                           "LC30 (mean ± σ over runs) of the paper's learner (ICO) and the general learner "
+                           "(ico-physical) under the paper and the physical actuator model",
+                           {"study": "general", "configs": {k: v.config_id for k, v in
+                                                            {f"{a}/{lab}": d for (lab, a), d in data.items()}.items()}}))
+    labels = list(dict.fromkeys(lab for lab, _ in data))
+    h.append("<table><tr><th>configuration</th><th>description</th><th>states</th>" + "".join(
+        f"<th>final LC30, {a} actuator</th><th>LC30 ≥ −1 at episode</th>" for a in acts) + "</tr>")
+    for lab in labels:
+        some = next(d for (l2, _), d in data.items() if l2 == lab)
+        row = [f"<tr><td><b>{html.escape(lab)}</b></td><td>{html.escape(some.cfg.description)}</td>"
+               f"<td class=num>{n_states_of(some.cfg)}</td>"]
+        for a in acts:
+            d = data.get((lab, a))
+            if d is None:
+                row.append("<td>—</td><td>—</td>")
+                continue
+            f = d.finals
+            hits = [episodes_to_threshold(x, -1.0) for x in d.lc]
+            reached = [x for x in hits if x is not None]
+            when = (f"{int(np.median(reached))} (median; {len(reached)} of {len(hits)} runs)" if reached
+                    else f"never ({len(hits)} run{'s' * (len(hits) != 1)})")
+            row.append(f"<td class=num>{f.mean():.3f} ± {f.std():.3f} ({len(f)} run{'s' * (len(f) != 1)})</td>"
+                       f"<td class=num>{when}</td>")
+        h.append("".join(row) + "</tr>")
+    h.append("</table>")
+    return "".join(h)
+
+
+def n_states_of(cfg: Config) -> int:
+    from .encoder import n_states
+
+    return int(n_states(cfg))
 
 
 def _robustness_section(figs: _Figures, rows) -> str:

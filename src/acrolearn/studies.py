@@ -34,15 +34,18 @@ class Study:
     title: str
     configs: tuple[str, ...]
     groups: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    paper: bool = True  # one of the paper's tables (run by `reproduce simulation`)
 
 
-def list_studies() -> dict[str, Study]:
+def list_studies(paper_only: bool = False) -> dict[str, Study]:
+    """The studies of ``presets/studies.toml``; ``paper_only``: just the paper's tables."""
     data = tomllib.loads((resources.files("acrolearn") / "presets" / "studies.toml").read_text())
     out = {}
     for name, t in data.get("study", {}).items():
         out[name] = Study(name=name, title=t["title"], configs=tuple(t["configs"]),
-                          groups={k: tuple(v) for k, v in t.get("groups", {}).items()})
-    return out
+                          groups={k: tuple(v) for k, v in t.get("groups", {}).items()},
+                          paper=bool(t.get("paper", True)))
+    return {k: v for k, v in out.items() if v.paper or not paper_only}
 
 
 def get_study(name: str) -> Study:

@@ -888,6 +888,20 @@ def cmd_reproduce_rotation(args) -> int:
     return 0
 
 
+# ----------------------------------------------------------------------------- export
+def cmd_export(args) -> int:
+    from .export_c import export_c
+
+    try:
+        info = export_c(args.model, args.c, prefix=args.prefix)
+    except ConfigError as e:
+        return _err(str(e), 2)
+    except OSError as e:
+        return _err(f"--c: writing {args.c} failed ({e.strerror or e}); nothing was written", 1)
+    print(f"wrote {info['out']}: {info['n_states']} states, {info['n_actions']} actions, {info['bytes']} bytes")
+    return 0
+
+
 # ----------------------------------------------------------------------------- main
 def make_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="acrolearn", description="Learning-based energy control of an Acrobot (Dostal et al.)")
@@ -1029,6 +1043,13 @@ def make_parser() -> argparse.ArgumentParser:
     rro.add_argument("--workers", type=int)
     rro.add_argument("--json", action="store_true")
     rro.set_defaults(func=cmd_reproduce_rotation)
+
+    ex = sub.add_parser("export", help="write a learned policy for use without Python (a C header)")
+    ex.add_argument("model", metavar="MODEL.npz", help="a model file of `acrolearn train --out` or `rig learn`")
+    fmt = ex.add_mutually_exclusive_group(required=True)
+    fmt.add_argument("--c", metavar="PATH", help="write a C99 header (tables, lookup, controller)")
+    ex.add_argument("--prefix", default="acrolearn_", help="prefix of every C name (default: acrolearn_)")
+    ex.set_defaults(func=cmd_export)
     return p
 
 

@@ -896,7 +896,7 @@ def cmd_export(args) -> int:
     from .export_c import export_c
 
     try:
-        info = export_c(args.model, args.c, prefix=args.prefix)
+        info = export_c(args.model, args.c, prefix=args.prefix, overwrite=args.overwrite)
     except ConfigError as e:
         return _err(str(e), 2)
     except OSError as e:
@@ -1052,6 +1052,7 @@ def make_parser() -> argparse.ArgumentParser:
     fmt = ex.add_mutually_exclusive_group(required=True)
     fmt.add_argument("--c", metavar="PATH", help="write a C99 header (tables, lookup, controller)")
     ex.add_argument("--prefix", default="acrolearn_", help="prefix of every C name (default: acrolearn_)")
+    ex.add_argument("--overwrite", action="store_true", help="replace an existing header")
     ex.set_defaults(func=cmd_export)
     return p
 

@@ -478,7 +478,7 @@ def write_atomic(path: Path, text: str):
         raise
 
 
-def export_c(model, out, prefix: str = DEFAULT_PREFIX) -> dict:
+def export_c(model, out, prefix: str = DEFAULT_PREFIX, overwrite: bool = False) -> dict:
     """Check everything, then write the header of ``model`` (MODEL.npz) to ``out``.
 
     Bad input raises ConfigError (naming the field) before anything is written; a failure
@@ -488,6 +488,8 @@ def export_c(model, out, prefix: str = DEFAULT_PREFIX) -> dict:
     out = check_output(out)
     if out.exists() and Path(model).exists() and out.resolve() == Path(model).resolve():
         raise ConfigError(f"--c: {out} is the model file itself; choose another path, e.g. policy.h")
+    if out.exists() and not overwrite:
+        raise ConfigError(f"--c: {out} exists; pass --overwrite to replace it, or choose another path")
     policy, cfg, meta, toml_text = load_policy(model)
     sha = hashlib.sha256(Path(model).read_bytes()).hexdigest()
     text = c_header(policy, cfg, meta, prefix, source=str(model), config_toml=toml_text, source_sha256=sha,

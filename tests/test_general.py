@@ -163,3 +163,20 @@ def test_robustness_end_to_end(tmp_path):
     con = duckdb.connect(str(tmp_path / "r.duckdb"), read_only=True)
     assert con.execute("SELECT count(*) FROM robustness").fetchall()[0][0] == 4 * 2 * 5
     con.close()
+
+
+def test_temporally_extended_exploration():
+    """explore_decisions Z: an exploratory action lasts 1 ... Z decisions (mean (Z + 1)/2),
+    drawn from the same uniform as the action, so the first exploratory decision of a run
+    is the same with and without it."""
+    base = {"run.episodes": 1, "run.episode_seconds": 40.0}
+    one = train_batch(load_preset("ico", base), [0])[0].episodes
+    five = train_batch(load_preset("ico", {**base, "learner.explore_decisions": 5}), [0])[0].episodes
+    decisions = 4000
+    assert one["explored"][0] == pytest.approx(0.1 * decisions, rel=0.15)
+    # explored decisions: about eps * (Z + 1)/2 / (1 + eps * (Z - 1)/2) of all decisions
+    share = 0.1 * 3 / (1 + 0.1 * 2)
+    assert five["explored"][0] == pytest.approx(share * decisions, rel=0.15)
+    with pytest.raises(ConfigError, match="learner.explore_decisions"):
+        load_preset("ico", {"learner.explore_decisions": 0})
+    assert not load_preset("ico", {"learner.explore_decisions": 2}).learner.is_paper_learner

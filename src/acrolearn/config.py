@@ -335,7 +335,11 @@ class LearnerParams:
     (``none``: neither); hold_steps k >= 1 holds each decision for k control steps (one
     transition = k steps, its reward the discounted sum of theirs, discounted by gamma^k
     to the next decision); epsilon_decay >= 0 makes the exploration probability
-    epsilon / (1 + epsilon_decay * episode) (0: constant, the paper's).
+    epsilon / (1 + epsilon_decay * episode) (0: constant, the paper's);
+    explore_decisions Z >= 1 repeats an exploratory action for 1 ... Z decisions, uniformly
+    (temporally extended epsilon-greedy, Dabney, Ostrovski and Barreto, ICLR 2021; 1: one
+    decision, the paper's).  The duration comes from the same uniform draw that chose the
+    action, so the random stream is the same with and without it.
     """
 
     gamma: float = 0.999
@@ -348,6 +352,7 @@ class LearnerParams:
     elbow_memory: str = "none"
     hold_steps: int = 1
     epsilon_decay: float = 0.0
+    explore_decisions: int = 1
 
     def __post_init__(self):
         if not isinstance(self.gamma, (int, float)) or not (0.0 < self.gamma < 1.0):
@@ -368,12 +373,15 @@ class LearnerParams:
             _fail("learner.hold_steps", f"must be an integer in [1, 1000], got {self.hold_steps!r}")
         if not isinstance(self.epsilon_decay, (int, float)) or not (0.0 <= self.epsilon_decay < math.inf):
             _fail("learner.epsilon_decay", f"must be a number >= 0, got {self.epsilon_decay!r}")
+        if not isinstance(self.explore_decisions, int) or not (1 <= self.explore_decisions <= 10_000):
+            _fail("learner.explore_decisions", f"must be an integer in [1, 10000] (1: the paper's one-decision "
+                  f"exploration), got {self.explore_decisions!r}")
 
     @property
     def is_paper_learner(self) -> bool:
         """True when none of the general learner's options is on."""
         return (self.elbow_cells == 1 and self.elbow_memory == "none" and self.hold_steps == 1
-                and self.epsilon_decay == 0.0)
+                and self.epsilon_decay == 0.0 and self.explore_decisions == 1)
 
     def epsilon_at(self, episode: int) -> float:
         """Exploration probability in episode ``episode`` (0-based)."""

@@ -26,7 +26,8 @@ E_NGRID = 4  # (theta, theta_d) cells
 E_TERM = 5  # terminal state of the encoded space
 E_UMIN = 6  # rad
 E_UMAX = 7  # rad
-ENC_SIZE = 8
+E_REPEAT = 8  # decisions an exploratory action lasts: 1 ... this, uniformly
+ENC_SIZE = 9
 
 MEM_NONE = 0
 MEM_DIRECTION = 1
@@ -49,6 +50,7 @@ def encoder_array(cfg: Config) -> np.ndarray:
     out[E_TERM] = n_grid * le.elbow_cells * d
     out[E_UMIN] = math.radians(cfg.actuator.u_min_deg)
     out[E_UMAX] = math.radians(cfg.actuator.u_max_deg)
+    out[E_REPEAT] = le.explore_decisions
     return out
 
 

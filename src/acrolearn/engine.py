@@ -22,7 +22,7 @@ from ._numerics import sincos
 from .actuators import (AMAX, DT, MODEL, NSUB, PAPER, USTART, VMAX, action_codes, actuator_array,
                         actuator_step, apply_action)
 from .config import Config
-from .encoder import E_HOLD, encode, encoder_array, memory_after
+from .encoder import E_HOLD, E_REPEAT, encode, encoder_array, memory_after
 from .encoder import n_states as encoded_states
 from .grid import TERMINAL, grid_array, solver_order, state_index, wrap_angle
 from .learner import TabularModel
@@ -44,7 +44,7 @@ ST_SUM_E_AFTER = 10
 STATS_SIZE = 11
 
 REC_FIELDS = ("t", "theta", "theta_d", "u", "energy", "reward")
-STATE_SIZE = 11  # columns of the per-run state that run_steps reads and writes
+STATE_SIZE = 12  # columns of the per-run state that run_steps reads and writes
 CHUNK = 4096  # steps per piece of an episode (a multiple of 256, see run_steps)
 _U32 = 2.0**-32
 
@@ -127,12 +127,14 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
     s = np.empty(B, dtype=np.int64)
     max_e = np.empty(B)
     hold = int(E[E_HOLD])
+    zmax = int(E[E_REPEAT])
     mem = np.empty(B, dtype=np.int64)
     cur_a = np.empty(B, dtype=np.int64)
     left = np.empty(B, dtype=np.int64)
     tr_s = np.empty(B, dtype=np.int64)
     tr_r = np.empty(B)
     tr_d = np.empty(B)
+    rep = np.empty(B, dtype=np.int64)
     for b in range(B):
         th[b] = states[b, 0]
         om[b] = states[b, 1]
@@ -145,6 +147,7 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
         tr_s[b] = int(states[b, 8])
         tr_r[b] = states[b, 9]
         tr_d[b] = states[b, 10]
+        rep[b] = int(states[b, 11])
         s[b] = state_index(th[b], om[b], G)
         max_e[b] = stats[b, ST_MAX_E]
         ntr[b] = 0
@@ -164,10 +167,17 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
                     bits = x >> sh
                 r_u = float(bits) * _U32
                 se = encode(s[b], u[b], mem[b], E)
-                if r_u < eps:
-                    ai = int(r_u / eps * n_actions)
+                if rep[b] > 0:  # an exploratory action that lasts several decisions
+                    ai = cur_a[b]
+                    rep[b] -= 1
+                    stats[b, ST_EXPLORED] += 1.0
+                elif r_u < eps:
+                    y = r_u / eps * n_actions
+                    ai = int(y)
                     if ai >= n_actions:
                         ai = n_actions - 1
+                    if zmax > 1:  # its duration from the rest of the same draw: 0 ... zmax-1 repeats
+                        rep[b] = min(int((y - ai) * zmax), zmax - 1)
                     stats[b, ST_EXPLORED] += 1.0
                 else:
                     ai = policies[b, se]
@@ -289,6 +299,7 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
         states[b, 8] = tr_s[b]
         states[b, 9] = tr_r[b]
         states[b, 10] = tr_d[b]
+        states[b, 11] = rep[b]
     return nrec
 
 

@@ -107,7 +107,8 @@ _SCHEMA = [
 ]
 
 
-_LATER_DEFAULTS = {"learner": {"elbow_cells": 1, "elbow_memory": "none", "hold_steps": 1, "epsilon_decay": 0.0}}
+_LATER_DEFAULTS = {"learner": {"elbow_cells": 1, "elbow_memory": "none", "hold_steps": 1, "epsilon_decay": 0.0,
+                               "explore_decisions": 1}}
 
 
 class _Shield:

@@ -183,7 +183,7 @@ class RigRuntime:
         self.ticks_per_decision = int(round(n))
         if not getattr(cfg.learner, "is_paper_learner", True):
             raise ConfigError("learner: the rig runtime runs the paper's learner only (elbow_cells = 1, "
-                              "elbow_memory = none, hold_steps = 1, epsilon_decay = 0)")
+                              "elbow_memory = none, hold_steps = 1, epsilon_decay = 0, explore_decisions = 1)")
         self.G = grid_array(cfg.grid)
         self.T = task_array(cfg)
         self.A = actuator_array(cfg.actuator, cfg.run.dt, cfg.run.substeps)

@@ -122,6 +122,12 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
     ws = np.empty(B)
     X = np.empty(7 * B)
     Pt = (P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8])
+    # the other parameter vectors as tuples too: values, not memory that a store in the
+    # loop might change, so their reads and int conversions are hoisted out of the loop
+    At = (A[0], A[1], A[2], A[3], A[4], A[5], A[6], A[7], A[8])
+    Gt = (G[0], G[1], G[2], G[3], G[4], G[5])
+    Tt = (T[0], T[1], T[2], T[3], T[4], T[5], T[6])
+    Et = (E[0], E[1], E[2], E[3], E[4], E[5], E[6], E[7])
     ae = np.empty(B)
     fast = np.zeros(B, dtype=np.bool_)
     s = np.empty(B, dtype=np.int64)
@@ -163,7 +169,7 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
                 else:
                     bits = x >> sh
                 r_u = float(bits) * _U32
-                se = encode(s[b], u[b], mem[b], E)
+                se = encode(s[b], u[b], mem[b], Et)
                 if r_u < eps:
                     ai = int(r_u / eps * n_actions)
                     if ai >= n_actions:
@@ -178,7 +184,7 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
                 left[b] = hold
             ai = cur_a[b]
             left[b] -= 1
-            cb = apply_action(actions[ai], c[b], A)
+            cb = apply_action(actions[ai], c[b], At)
             c[b] = cb
             e = cb - u[b]
             a_e = abs(e)
@@ -230,19 +236,19 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
                 su[b], cu[b] = sincos(u[b])
             th[b] = wrap_angle(th[b])
             stats[b, ST_TRAVEL] += abs(u[b] - u_old)
-            s2 = state_index(th[b], om[b], G)
-            e, r = energy_and_reward(om[b], ct[b], T)
+            s2 = state_index(th[b], om[b], Gt)
+            e, r = energy_and_reward(om[b], ct[b], Tt)
             if s2 == terminal:
-                r = T[PENALTY]
+                r = Tt[PENALTY]
                 stats[b, ST_EXITS] += 1.0
             tr_r[b] += tr_d[b] * r
             tr_d[b] *= gamma
-            mem[b] = memory_after(mem[b], cur_a[b], u[b] - u_old, E)
+            mem[b] = memory_after(mem[b], cur_a[b], u[b] - u_old, Et)
             if left[b] <= 0 or s2 == terminal or t == t_end - 1:
                 n = ntr[b]
                 log_s[b, n] = tr_s[b]
                 log_a[b, n] = cur_a[b]
-                log_s2[b, n] = encode(s2, u[b], mem[b], E)
+                log_s2[b, n] = encode(s2, u[b], mem[b], Et)
                 log_r[b, n] = tr_r[b]
                 ntr[b] = n + 1
                 left[b] = 0
@@ -271,7 +277,7 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
                 w[b] = 0.0
                 st[b] = 0.0
                 ct[b] = 1.0
-                s[b] = state_index(0.0, 0.0, G)
+                s[b] = state_index(0.0, 0.0, Gt)
             else:
                 s[b] = s2
         if rec_every > 0 and t % rec_every == 0 and nrec < rec.shape[1]:

@@ -110,17 +110,16 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
     vdt_hi = v * dt * (1.0 + 1e-9)
     mask = np.uint64(0xFFFFFFFF)
     sh = np.uint64(32)
-    th = np.empty(B)
-    om = np.empty(B)
-    u = np.empty(B)
-    w = np.empty(B)
-    c = np.empty(B)
-    st = np.empty(B)
-    ct = np.empty(B)
-    su = np.empty(B)
-    cu = np.empty(B)
-    ws = np.empty(B)
+    # the plant state of the batch lives in one flat lane-major array, the rows of
+    # theta, theta_d, sin/cos theta, sin/cos u and the elbow speed of the step: the RK4
+    # loop over runs then has no aliasing to rule out and vectorises across runs
     X = np.empty(7 * B)
+    I_OM = B
+    I_ST = 2 * B
+    I_CT = 3 * B
+    I_SU = 4 * B
+    I_CU = 5 * B
+    I_WS = 6 * B
     Pt = (P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8])
     # the other parameter vectors as tuples too: values, not memory that a store in the
     # loop might change, so their reads and int conversions are hoisted out of the loop
@@ -128,6 +127,11 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
     Gt = (G[0], G[1], G[2], G[3], G[4], G[5])
     Tt = (T[0], T[1], T[2], T[3], T[4], T[5], T[6])
     Et = (E[0], E[1], E[2], E[3], E[4], E[5], E[6], E[7])
+    u = np.empty(B)
+    w = np.empty(B)
+    c = np.empty(B)
+    th0 = np.empty(B)  # theta, theta_d before a step that takes actuator_step
+    om0 = np.empty(B)
     ae = np.empty(B)
     fast = np.zeros(B, dtype=np.bool_)
     s = np.empty(B, dtype=np.int64)
@@ -140,8 +144,8 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
     tr_r = np.empty(B)
     tr_d = np.empty(B)
     for b in range(B):
-        th[b] = states[b, 0]
-        om[b] = states[b, 1]
+        X[b] = states[b, 0]
+        X[I_OM + b] = states[b, 1]
         u[b] = states[b, 2]
         w[b] = states[b, 3]
         c[b] = states[b, 4]
@@ -151,141 +155,132 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
         tr_s[b] = int(states[b, 8])
         tr_r[b] = states[b, 9]
         tr_d[b] = states[b, 10]
-        s[b] = state_index(th[b], om[b], G)
+        s[b] = state_index(X[b], X[I_OM + b], Gt)
         max_e[b] = stats[b, ST_MAX_E]
         ntr[b] = 0
-    for t in range(t0, t1):
-        i = t - t0
-        anchor = (t & 255) == 0
-        # -- decide: action, setpoint, which integration path ----------------
+    # step t's decision and step t-1's end are one pass over the runs, then step t's RK4
+    for t in range(t0, t1 + 1):
         for b in range(B):
-            if anchor:
-                st[b], ct[b] = sincos(th[b])
-                su[b], cu[b] = sincos(u[b])
-            if left[b] <= 0:  # a decision
-                x = raw[b, i >> 1]
-                if t & 1:
-                    bits = x & mask
+            if t > t0:
+                # -- the end of step t-1: other steps, state index, reward, log, statistics
+                tp = t - 1
+                u_old = u[b]
+                if fast[b]:
+                    if X[I_WS + b] == 0.0 or ae[b] <= vdt_hi:
+                        u[b] = c[b]
+                    else:
+                        u[b] = u[b] + X[I_WS + b] * dt
+                    w[b] = X[I_WS + b]
                 else:
-                    bits = x >> sh
-                r_u = float(bits) * _U32
-                se = encode(s[b], u[b], mem[b], Et)
-                if r_u < eps:
-                    ai = int(r_u / eps * n_actions)
-                    if ai >= n_actions:
-                        ai = n_actions - 1
-                    stats[b, ST_EXPLORED] += 1.0
+                    X[b], X[I_OM + b], u[b], w[b], X[I_ST + b], X[I_CT + b] = actuator_step(
+                        th0[b], om0[b], u[b], w[b], c[b], P, A)
+                    X[I_SU + b], X[I_CU + b] = sincos(u[b])
+                thb = wrap_angle(X[b])
+                X[b] = thb
+                omb = X[I_OM + b]
+                stats[b, ST_TRAVEL] += abs(u[b] - u_old)
+                s2 = state_index(thb, omb, Gt)
+                e, r = energy_and_reward(omb, X[I_CT + b], Tt)
+                if s2 == terminal:
+                    r = Tt[PENALTY]
+                    stats[b, ST_EXITS] += 1.0
+                tr_r[b] += tr_d[b] * r
+                tr_d[b] *= gamma
+                mem[b] = memory_after(mem[b], cur_a[b], u[b] - u_old, Et)
+                if left[b] <= 0 or s2 == terminal or tp == t_end - 1:
+                    n = ntr[b]
+                    log_s[b, n] = tr_s[b]
+                    log_a[b, n] = cur_a[b]
+                    log_s2[b, n] = encode(s2, u[b], mem[b], Et)
+                    log_r[b, n] = tr_r[b]
+                    ntr[b] = n + 1
+                    left[b] = 0
+                stats[b, ST_SUM_R] += r
+                stats[b, ST_SUM_E] += e
+                stats[b, ST_SUM_ABS_OM] += abs(omb)
+                if e > max_e[b]:
+                    max_e[b] = e
+                if tp >= after:
+                    stats[b, ST_SUM_R_AFTER] += r
+                    stats[b, ST_SUM_E_AFTER] += e
+                    stats[b, ST_N_AFTER] += 1.0
                 else:
-                    ai = policies[b, se]
-                cur_a[b] = ai
-                tr_s[b] = se
-                tr_r[b] = 0.0
-                tr_d[b] = 1.0
-                left[b] = hold
-            ai = cur_a[b]
-            left[b] -= 1
-            cb = apply_action(actions[ai], c[b], At)
-            c[b] = cb
-            e = cb - u[b]
-            a_e = abs(e)
-            ae[b] = a_e
-            if rate_limited and (a_e <= 1e-12 or a_e >= vdt_lo) and abs(om[b]) * h < 0.2:
-                wsb = 0.0
-                if a_e > 1e-12:
-                    wsb = v if e > 0 else -v
-                if jumps and w[b] != wsb:
-                    om[b] += momentum_jump(u[b], wsb - w[b], P)
-                ws[b] = wsb
-                fast[b] = True
-            else:
-                ws[b] = 0.0
-                fast[b] = False
-        # -- integrate the constant-speed steps together (results used if fast) -
-        # lane-major rows of one flat array and the plant parameters as a tuple: the
-        # loop over runs has no aliasing to rule out and vectorises across runs
-        for b in range(B):
-            X[b] = th[b]
-            X[B + b] = om[b]
-            X[2 * B + b] = st[b]
-            X[3 * B + b] = ct[b]
-            X[4 * B + b] = su[b]
-            X[5 * B + b] = cu[b]
-            X[6 * B + b] = ws[b]
-        for k in range(nsub):
-            for b in range(B):
-                X[b], X[B + b], X[2 * B + b], X[3 * B + b], X[4 * B + b], X[5 * B + b] = rk4_step(
-                    X[b], X[B + b], X[2 * B + b], X[3 * B + b], X[4 * B + b], X[5 * B + b], X[6 * B + b], 0.0,
-                    h, Pt)
-        # -- finish: other steps, state index, reward, log, statistics --------
-        for b in range(B):
-            u_old = u[b]
-            if fast[b]:
-                th[b] = X[b]
-                om[b] = X[B + b]
-                st[b] = X[2 * B + b]
-                ct[b] = X[3 * B + b]
-                su[b] = X[4 * B + b]
-                cu[b] = X[5 * B + b]
-                if ws[b] == 0.0 or ae[b] <= vdt_hi:
-                    u[b] = c[b]
+                    stats[b, ST_SUM_R_BEFORE] += r
+                if rec_every > 0 and tp % rec_every == 0 and nrec < rec.shape[1]:
+                    rec[b, nrec, 0] = (tp + 1) * dt
+                    rec[b, nrec, 1] = thb
+                    rec[b, nrec, 2] = omb
+                    rec[b, nrec, 3] = u[b]
+                    rec[b, nrec, 4] = e
+                    rec[b, nrec, 5] = r
+                if s2 == terminal:
+                    # link 1 restarts at rest (zero energy); the elbow keeps its angle, at rest
+                    X[b] = 0.0
+                    X[I_OM + b] = 0.0
+                    w[b] = 0.0
+                    X[I_ST + b] = 0.0
+                    X[I_CT + b] = 1.0
+                    s[b] = state_index(0.0, 0.0, Gt)
                 else:
-                    u[b] = u[b] + ws[b] * dt
-                w[b] = ws[b]
-            else:
-                th[b], om[b], u[b], w[b], st[b], ct[b] = actuator_step(th[b], om[b], u[b], w[b], c[b], P, A)
-                su[b], cu[b] = sincos(u[b])
-            th[b] = wrap_angle(th[b])
-            stats[b, ST_TRAVEL] += abs(u[b] - u_old)
-            s2 = state_index(th[b], om[b], Gt)
-            e, r = energy_and_reward(om[b], ct[b], Tt)
-            if s2 == terminal:
-                r = Tt[PENALTY]
-                stats[b, ST_EXITS] += 1.0
-            tr_r[b] += tr_d[b] * r
-            tr_d[b] *= gamma
-            mem[b] = memory_after(mem[b], cur_a[b], u[b] - u_old, Et)
-            if left[b] <= 0 or s2 == terminal or t == t_end - 1:
-                n = ntr[b]
-                log_s[b, n] = tr_s[b]
-                log_a[b, n] = cur_a[b]
-                log_s2[b, n] = encode(s2, u[b], mem[b], Et)
-                log_r[b, n] = tr_r[b]
-                ntr[b] = n + 1
-                left[b] = 0
-            stats[b, ST_SUM_R] += r
-            stats[b, ST_SUM_E] += e
-            stats[b, ST_SUM_ABS_OM] += abs(om[b])
-            if e > max_e[b]:
-                max_e[b] = e
-            if t >= after:
-                stats[b, ST_SUM_R_AFTER] += r
-                stats[b, ST_SUM_E_AFTER] += e
-                stats[b, ST_N_AFTER] += 1.0
-            else:
-                stats[b, ST_SUM_R_BEFORE] += r
-            if rec_every > 0 and t % rec_every == 0 and nrec < rec.shape[1]:
-                rec[b, nrec, 0] = (t + 1) * dt
-                rec[b, nrec, 1] = th[b]
-                rec[b, nrec, 2] = om[b]
-                rec[b, nrec, 3] = u[b]
-                rec[b, nrec, 4] = e
-                rec[b, nrec, 5] = r
-            if s2 == terminal:
-                # link 1 restarts at rest (zero energy); the elbow keeps its angle, at rest
-                th[b] = 0.0
-                om[b] = 0.0
-                w[b] = 0.0
-                st[b] = 0.0
-                ct[b] = 1.0
-                s[b] = state_index(0.0, 0.0, Gt)
-            else:
-                s[b] = s2
-        if rec_every > 0 and t % rec_every == 0 and nrec < rec.shape[1]:
+                    s[b] = s2
+            if t < t1:
+                # -- the decision of step t: action, setpoint, which integration path
+                if (t & 255) == 0:
+                    X[I_ST + b], X[I_CT + b] = sincos(X[b])
+                    X[I_SU + b], X[I_CU + b] = sincos(u[b])
+                if left[b] <= 0:  # a decision
+                    x = raw[b, (t - t0) >> 1]
+                    if t & 1:
+                        bits = x & mask
+                    else:
+                        bits = x >> sh
+                    r_u = float(bits) * _U32
+                    se = encode(s[b], u[b], mem[b], Et)
+                    if r_u < eps:
+                        ai = int(r_u / eps * n_actions)
+                        if ai >= n_actions:
+                            ai = n_actions - 1
+                        stats[b, ST_EXPLORED] += 1.0
+                    else:
+                        ai = policies[b, se]
+                    cur_a[b] = ai
+                    tr_s[b] = se
+                    tr_r[b] = 0.0
+                    tr_d[b] = 1.0
+                    left[b] = hold
+                ai = cur_a[b]
+                left[b] -= 1
+                cb = apply_action(actions[ai], c[b], At)
+                c[b] = cb
+                e = cb - u[b]
+                a_e = abs(e)
+                ae[b] = a_e
+                if rate_limited and (a_e <= 1e-12 or a_e >= vdt_lo) and abs(X[I_OM + b]) * h < 0.2:
+                    wsb = 0.0
+                    if a_e > 1e-12:
+                        wsb = v if e > 0 else -v
+                    if jumps and w[b] != wsb:
+                        X[I_OM + b] += momentum_jump(u[b], wsb - w[b], P)
+                    X[I_WS + b] = wsb
+                    fast[b] = True
+                else:
+                    th0[b] = X[b]
+                    om0[b] = X[I_OM + b]
+                    X[I_WS + b] = 0.0
+                    fast[b] = False
+        if t > t0 and rec_every > 0 and (t - 1) % rec_every == 0 and nrec < rec.shape[1]:
             nrec += 1
+        if t < t1:
+            # -- integrate step t of every run together (results used where fast) ------
+            for k in range(nsub):
+                for b in range(B):
+                    X[b], X[I_OM + b], X[I_ST + b], X[I_CT + b], X[I_SU + b], X[I_CU + b] = rk4_step(
+                        X[b], X[I_OM + b], X[I_ST + b], X[I_CT + b], X[I_SU + b], X[I_CU + b], X[I_WS + b],
+                        0.0, h, Pt)
     for b in range(B):
         stats[b, ST_MAX_E] = max_e[b]
-        states[b, 0] = th[b]
-        states[b, 1] = om[b]
+        states[b, 0] = X[b]
+        states[b, 1] = X[I_OM + b]
         states[b, 2] = u[b]
         states[b, 3] = w[b]
         states[b, 4] = c[b]

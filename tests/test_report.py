@@ -138,10 +138,10 @@ def test_general_study_section_compares_the_learners_on_both_actuators(tmp_path)
     assert "figures/general-learners-lc-bands.png" in sec
     # the ablation table: every configuration of the study, a final LC30 under each actuator
     for label in ("ico", "ico-physical", "ico-physical-no-elbow", "ico-physical-no-direction",
-                  "ico-physical-no-hold", "ico-physical-no-decay"):
+                  "ico-physical-no-hold", "ico-physical-no-decay", "ico-physical-no-extended"):
         assert f"<b>{label}</b>" in sec
     assert "final LC30, paper actuator" in sec and "final LC30, physical actuator" in sec
-    assert len(re.findall(r"-?\d+\.\d{3} ± \d+\.\d{3} \(1 run\)", sec)) == 12
+    assert len(re.findall(r"-?\d+\.\d{3} ± \d+\.\d{3} \(1 run\)", sec)) == 14
     # `reproduce simulation` runs the paper's tables only
     from acrolearn.studies import list_studies
 

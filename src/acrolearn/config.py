@@ -28,6 +28,7 @@ __all__ = [
     "RunParams",
     "Config",
     "ACTION_NAMES",
+    "ACTION_ALIASES",
     "list_presets",
     "load_preset",
     "parse_override",
@@ -194,6 +195,11 @@ PLANT_KINDS = {"sim": SimPlant, "rig": RigPlant, "custom": CustomPlant}
 
 # --------------------------------------------------------------------------- actuator
 ACTION_NAMES = ("a1", "a2", "a3", "a4", "a5")
+# The experimental study's a_idle (Table "Examined Acrobot configurations", C_idle) is a3, "do
+# nothing": the setpoint stays, so the elbow stays where the last step put it; the paper's hold
+# discussion calls C_idle's action set A_3 = {a1, a2, a3}.  A Pi with a hobby servo has no elbow
+# feedback, so "keep the elbow where it is" can only mean keeping the commanded angle.
+ACTION_ALIASES = {"a_idle": "a3"}
 
 
 @dataclass(frozen=True)
@@ -224,11 +230,12 @@ class ActuatorParams:
             _fail("actuator.u_min_deg", f"need 0 <= u_min_deg < u_max_deg <= 360, got {self.u_min_deg}, {self.u_max_deg}")
         if not (self.u_min_deg <= self.u_start_deg <= self.u_max_deg):
             _fail("actuator.u_start_deg", f"must lie in [u_min_deg, u_max_deg] = [{self.u_min_deg}, {self.u_max_deg}]")
-        acts = tuple(self.actions)
+        acts = tuple(ACTION_ALIASES.get(a, a) if isinstance(a, str) else a for a in self.actions)
         if not acts:
             _fail("actuator.actions", f"needs at least one of {', '.join(ACTION_NAMES)}")
         for a in acts:
-            _choice("actuator.actions", a, ACTION_NAMES)
+            if a not in ACTION_NAMES:
+                _fail("actuator.actions", f"must be one of {', '.join(ACTION_NAMES)} (a_idle = a3); got {a!r}")
         if len(set(acts)) != len(acts):
             _fail("actuator.actions", f"contains a duplicate: {list(acts)}")
         object.__setattr__(self, "actions", acts)

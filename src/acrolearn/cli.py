@@ -1029,6 +1029,9 @@ def make_parser() -> argparse.ArgumentParser:
     rro.add_argument("--workers", type=int)
     rro.add_argument("--json", action="store_true")
     rro.set_defaults(func=cmd_reproduce_rotation)
+    from .rig.cli import add_experiment_parser
+
+    add_experiment_parser(rsub)  # reproduce experiment: the experimental study on the twin
     return p
 
 

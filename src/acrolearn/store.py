@@ -12,6 +12,8 @@ Tables (plain SQL answers questions such as "final LC30 per configuration")::
     episodes        (config_id, run, episode, mean_reward, lc30, mean_energy, grid_exits, ...)
     trajectories    (config_id, run, episode, sample, t, theta, theta_d, u, energy, reward)
     value_functions (config_id, run, state, i_theta, i_thetad, v, policy)
+    experiments     (experiment, config_id, run, episode, swingup_reward, hold_reward, mean_energy,
+                     hold_energy, ...)   the experimental study on the twin, one row per run and episode
 
 A configuration is identified by a hash of its resolved parameters (name, description
 and the number of runs excluded), so the ICO shared by four studies runs once, and a
@@ -47,9 +49,10 @@ TIMING_COLUMNS = {
     "comparisons": ("created_at",),
     "robustness": ("created_at",),
     "configurations": ("created_at",),
+    "experiments": ("pi_seconds", "created_at"),
 }
 TABLES = ("meta", "configurations", "studies", "study_configs", "runs", "episodes", "trajectories",
-          "value_functions", "comparisons", "comparison_trajectories", "robustness")
+          "value_functions", "comparisons", "comparison_trajectories", "robustness", "experiments")
 
 
 class StoreInputError(ValueError):
@@ -101,6 +104,13 @@ _SCHEMA = [
         controller VARCHAR, perturbation VARCHAR, level DOUBLE, level_name VARCHAR, seed INTEGER, score DOUBLE,
         rms DOUBLE, grid_exits INTEGER, seconds DOUBLE, last_seconds DOUBLE, acrolearn_version VARCHAR,
         git_commit VARCHAR, created_at TIMESTAMP DEFAULT current_timestamp)""",
+    """CREATE TABLE IF NOT EXISTS experiments (
+        experiment VARCHAR, config_id VARCHAR, run INTEGER, seed BIGINT, twin_seed BIGINT, episode INTEGER,
+        device VARCHAR, episode_seconds DOUBLE, swingup_end_s DOUBLE, hold_end_s DOUBLE, swingup_reward DOUBLE,
+        hold_reward DOUBLE, mean_reward DOUBLE, mean_energy DOUBLE, swingup_energy DOUBLE, hold_energy DOUBLE,
+        power_w DOUBLE, grid_exits INTEGER, explored INTEGER, overruns INTEGER, pi_iterations INTEGER,
+        pi_seconds DOUBLE, brake_seconds DOUBLE, acrolearn_version VARCHAR, git_commit VARCHAR,
+        created_at TIMESTAMP DEFAULT current_timestamp, PRIMARY KEY (experiment, config_id, run, episode))""",
     """CREATE TABLE IF NOT EXISTS comparison_trajectories (
         actuator VARCHAR, controller VARCHAR, level DOUBLE, sample INTEGER, t DOUBLE, theta DOUBLE,
         theta_d DOUBLE, u DOUBLE, energy DOUBLE, command DOUBLE, torque DOUBLE, power DOUBLE)""",
@@ -459,6 +469,32 @@ class Store:
         except Exception as e:
             self._rollback()
             raise _classify(e, self.path) from None
+
+    def write_experiment(self, cfg: Config, rows: list[dict]) -> str:
+        """Replace one experiment's rows (``rig.experiment.db_rows``) under ``cfg``'s config_id, with
+        the config registered; one transaction.  Returns the config_id."""
+        prov = provenance()
+        cid = config_id(cfg)
+        cols = ("experiment", "config_id", "run", "seed", "twin_seed", "episode", "device", "episode_seconds",
+                "swingup_end_s", "hold_end_s", "swingup_reward", "hold_reward", "mean_reward", "mean_energy",
+                "swingup_energy", "hold_energy", "power_w", "grid_exits", "explored", "overruns", "pi_iterations",
+                "pi_seconds", "brake_seconds")
+        names = {r["experiment"] for r in rows}
+        try:
+            self.con.execute("BEGIN TRANSACTION")
+            self.register_config(cfg)
+            for n in names:
+                self.con.execute("DELETE FROM experiments WHERE experiment = ? AND config_id = ?", [n, cid])
+            self.con.executemany(
+                f"INSERT INTO experiments ({', '.join(cols)}, acrolearn_version, git_commit) "
+                f"VALUES ({', '.join('?' * (len(cols) + 2))})",
+                [[cid if c == "config_id" else r.get(c) for c in cols] + [prov["acrolearn_version"], prov["git_commit"]]
+                 for r in rows])
+            self.con.execute("COMMIT")
+        except Exception as e:
+            self._rollback()
+            raise _classify(e, self.path) from None
+        return cid
 
     def has_table(self, name: str) -> bool:
         """Whether the database has a table (an older database opened read-only may lack newer ones)."""

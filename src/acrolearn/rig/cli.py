@@ -11,8 +11,11 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from pathlib import Path
+
+import numpy as np
 
 from ..config import ConfigError, parse_override
 
@@ -219,6 +222,237 @@ def cmd_learn(args) -> int:
     return 0
 
 
+# ----------------------------------------------------------------------------- reproduce experiment
+def add_experiment_parser(subparsers):
+    """``reproduce experiment``: the paper's experimental study on the twin (under ``reproduce``)."""
+    ex = subparsers.add_parser("experiment", help="the paper's experimental study (ICO_exp, C_fine, ...) on the "
+                                                  "digital twin: curves, figures, summary")
+    ex.add_argument("--out", default="experiment", help="output folder (default: experiment/)")
+    ex.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
+    ex.add_argument("--runs", type=int, help="runs per experiment (default 2, as in the paper)")
+    ex.add_argument("--episodes", type=int, help="episodes per run (default: the experiment's, 100)")
+    ex.add_argument("--only", metavar="NAME,...", help="only these experiments (default: all)")
+    ex.add_argument("--seed", type=int, default=0, help="run r uses exploration seed SEED + r, twin seed twin.seed + r")
+    ex.add_argument("--config", help="rig settings TOML under every experiment (see docs/rig.md)")
+    ex.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE",
+                    help="rig setting for every experiment, over the experiment's own (learn.set.X.Y: training)")
+    ex.add_argument("--workers", type=int, help="processes, one run each (default: all cores)")
+    ex.add_argument("--db", help="also record the per-episode results in this results database (DuckDB)")
+    ex.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    ex.set_defaults(func=cmd_reproduce_experiment)
+    return ex
+
+
+def _check_out(out: Path, overwrite: bool) -> Path:
+    """The staging folder for ``out`` (``.NAME.partial`` beside it, kept to resume), checked before any work."""
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out: {out} exists and is not a directory")
+    if out.exists() and any(out.iterdir()) and not overwrite:
+        raise ConfigError(f"--out: {out} is not empty (choose another folder or pass --overwrite)")
+    parent = out.resolve().parent
+    stage = parent / f".{out.resolve().name}.partial"
+    if not os.access(parent if parent.exists() else parent.parent, os.W_OK):
+        raise ConfigError(f"--out: cannot write to {parent}")
+    return stage
+
+
+def cmd_reproduce_experiment(args) -> int:
+    import shutil
+    import time
+
+    from .experiment import (collect, db_rows, episodes_csv, experiment_config, jobs_for, load_study, parse_only,
+                             plan, run_jobs, summarize)
+
+    t0 = time.perf_counter()
+    try:
+        study = load_study()
+        names = parse_only(study, args.only)
+        runs = study.runs if args.runs is None else args.runs
+        if runs < 1:
+            raise ConfigError(f"--runs: must be an integer >= 1, got {runs}")
+        if args.episodes is not None and args.episodes < 1:
+            raise ConfigError(f"--episodes: must be an integer >= 1, got {args.episodes}")
+        if args.workers is not None and args.workers < 1:
+            raise ConfigError(f"--workers: must be an integer >= 1, got {args.workers}")
+        if args.seed < 0:
+            raise ConfigError(f"--seed: must be an integer >= 0, got {args.seed}")
+        over = {}
+        for item in args.set or []:
+            k, v = parse_override(item)
+            over[k] = v
+        from .settings import load_settings
+
+        base = load_settings(args.config)
+        the_plan = plan(study, names, runs, args.episodes, args.seed, base, over)
+        out = Path(args.out)
+        stage = _check_out(out, args.overwrite)
+    except ConfigError as e:
+        return _err(str(e), 2)
+    store = None
+    if args.db:
+        from ..store import Store, StoreInputError, StoreRuntimeError
+
+        try:
+            store = Store(args.db)
+        except (StoreInputError, StoreRuntimeError) as e:
+            return _err(str(e), 2 if isinstance(e, StoreInputError) else 1)
+    try:
+        return _run_experiment(args, study, names, the_plan, out, stage, store, t0)
+    finally:
+        if store is not None:
+            store.close()
+
+
+def _run_experiment(args, study, names, the_plan, out, stage, store, t0) -> int:
+    import shutil
+    import time
+
+    from .devices import DEVICE_ERRORS
+    from .experiment import (collect, db_rows, episodes_csv, experiment_config, jobs_for, run_jobs, summarize)
+    from .runtime import RigStop
+    from .settings import from_dict
+
+    plan_file = stage / "plan.json"
+    text = json.dumps(the_plan, sort_keys=True)
+    try:
+        if stage.exists() and (not plan_file.exists() or plan_file.read_text() != text):
+            shutil.rmtree(stage)
+        if stage.exists():
+            print(f"resuming from {stage} (runs finished there are kept)", file=sys.stderr)
+        stage.mkdir(parents=True, exist_ok=True)
+        plan_file.write_text(text)
+    except OSError as e:
+        return _err(f"--out: cannot write {stage} ({e.strerror or e})", 1)
+    jobs = jobs_for(study, the_plan, stage)
+    workers = args.workers or os.cpu_count() or 1
+    print(f"reproduce experiment: {', '.join(names)}; {the_plan['runs']} run(s) each, {len(jobs)} runs on the twin "
+          f"(simulated clock), {min(workers, len(jobs))} worker(s); staging in {stage}", file=sys.stderr)
+    try:
+        results = run_jobs(jobs, workers)
+    except (RigStop, *DEVICE_ERRORS) as e:
+        return _err(f"{e} (finished runs are kept in {stage}; run the same command to resume)", 1)
+    except (ConfigError, RuntimeError, OSError) as e:
+        return _err(f"{str(e).splitlines()[0]} (finished runs are kept in {stage}; run the same command to resume)", 1)
+    run_wall = time.perf_counter() - t0
+    grouped = collect(results)
+    summ = summarize(study, the_plan, grouped)
+    from ..provenance import provenance
+
+    summary = {**provenance(), "command": "acrolearn reproduce experiment", "device": "twin", "clock": "simulated",
+               "runs": the_plan["runs"], "episodes": the_plan["episodes"], "seed": the_plan["seed"],
+               "set": dict(parse_override(i) for i in args.set or []), "config_file": args.config,
+               "workers": min(workers, len(jobs)), "wall_seconds": None, "experiments": summ}
+    try:
+        import tomli_w
+
+        from . import figures as F
+        from .experiment import paper_curve, split_times
+
+        for n in names:
+            exp = study.experiments[n]
+            p = the_plan["experiments"][n]
+            d = stage / n
+            d.mkdir(exist_ok=True)
+            cfg = experiment_config(exp, from_dict(p["rig_settings"]), the_plan["episodes"])
+            doc = {"provenance": provenance(),
+                   "experiment": {"name": n, "title": exp.title, "description": exp.description,
+                                  "paper_states": exp.states, "set": exp.set, "runs": the_plan["runs"],
+                                  "seeds": [the_plan["seed"] + r for r in range(the_plan["runs"])],
+                                  "swingup_s": [0.0, split_times(p["config"])[0]], "hold_s": list(split_times(p["config"]))},
+                   "rig_settings": p["rig_settings"], "learn_config": p["config"]}
+            (d / "config.toml").write_text(tomli_w.dumps(_toml_safe(doc)))
+            (d / "episodes.csv").write_text(episodes_csv(n, grouped[n]))
+        figs = _figures(F, study, names, grouped, the_plan, stage / "figures", paper_curve)
+        summary["figures"] = figs
+        if store is not None:
+            for n in names:
+                exp = study.experiments[n]
+                p = the_plan["experiments"][n]
+                cfg = experiment_config(exp, from_dict(p["rig_settings"]), the_plan["episodes"])
+                from ..store import config_id
+
+                store.write_experiment(cfg, db_rows(n, config_id(cfg), grouped[n], exp, p["config"]))
+            summary["db"] = str(args.db)
+        summary["wall_seconds"] = round(time.perf_counter() - t0, 1)
+        summary["run_wall_seconds"] = round(run_wall, 1)
+        (stage / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False) + "\n")
+        plan_file.unlink()
+        from ..artifacts import finish_out
+
+        finish_out(stage, out)
+    except Exception as e:  # disk full, a locked database
+        return _err(f"writing results failed: {str(e).splitlines()[0]} (the runs are kept in {stage}; run the "
+                    f"same command to write them)", 1)
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    for n in names:
+        s = summ[n]
+        l10 = s["last10"]
+        print(f"{n:20s} {s['runs']} x {s['episodes']} episodes of {s['episode_seconds']:g} s, {s['states']} states: "
+              f"last 10 swing-up {l10['swingup_reward']['mean']:7.2f}, hold {l10['hold_reward']['mean']:7.2f}, "
+              f"hold H~ {l10['hold_energy']['mean']:.2f} (target {the_plan['experiments'][n]['config']['task']['target']:g})")
+    print(f"wrote {out}/ (summary.json, figures/, one folder per experiment) in {summary['wall_seconds']:.0f} s")
+    return 0
+
+
+def _toml_safe(v):
+    if isinstance(v, dict):
+        return {str(k): _toml_safe(x) for k, x in v.items() if x is not None}
+    if isinstance(v, (list, tuple)):
+        return [_toml_safe(x) for x in v]
+    return v
+
+
+def _figures(F, study, names, grouped, the_plan, fig_dir, paper_curve) -> list[str]:
+    """The comparison figures of the configurations that ran, and the energy figure of each."""
+    from .experiment import split_times
+
+    written = []
+    smooth = study.smooth_episodes
+    titles = {n: e.title for n, e in study.experiments.items()}
+    for fname, spec in study.figures.items():
+        members = [m for m in spec.get("members", []) if m in grouped]
+        if not members:
+            continue
+        for phase, field in (("swingup", "swingup_reward"), ("hold", "hold_reward")):
+            curves = {m: (grouped[m]["episodes"], grouped[m][field]) for m in members}
+            ref = {m: paper_curve(study.experiments[m].paper[phase]) for m in spec.get("members", [])
+                   if phase in study.experiments[m].paper}
+            wins = {}
+            for m in members:
+                ts, te = split_times(the_plan["experiments"][m]["config"])
+                wins[m] = (0.0, ts) if phase == "swingup" else (ts, te)
+            name = "swing-up" if phase == "swingup" else "hold"
+            fig = F.phase_curves(curves, phase, windows=wins, reference=ref, titles=titles, smooth=smooth,
+                                 title=f"{spec.get('caption', fname)}: mean reward in the {name} phase")
+            base = fig_dir / f"{fname}_{phase}"
+            F.save_figure(fig, base, {"title": f"{spec.get('caption', fname)}, {name} phase", "source": "twin",
+                                      "experiments": members, "runs": the_plan["runs"],
+                                      "paper_data": sorted(study.experiments[m].paper[phase] for m in ref)})
+            written += [f"figures/{base.name}.png", f"figures/{base.name}.svg"]
+    ico = study.experiments.get("ICO_exp")
+    for n in names:
+        g = grouped[n]
+        tgt = float(the_plan["experiments"][n]["config"]["task"]["target"])
+        pm = pb = None
+        if ico is not None and "energy_mean" in ico.paper:
+            pm = paper_curve(ico.paper["energy_mean"])
+            pb = paper_curve(ico.paper["energy_band"])
+        fig = F.energy_band(g["episodes"], g["hold_energy"], tgt, label="twin, hold-phase mean", paper_mean=pm,
+                            paper_band=pb,
+                            other={"twin, mean over the whole episode": (g["episodes"],
+                                                                         np.nanmean(g["mean_energy"], axis=0))},
+                            title=f"{study.experiments[n].title}: scaled energy per episode "
+                                  f"(paper: 10 rig runs, c_exp = 7.06)")
+        base = fig_dir / f"energy_{n}"
+        F.save_figure(fig, base, {"title": f"{n}: scaled energy over runs", "source": "twin", "experiment": n,
+                                  "runs": the_plan["runs"], "paper_data": "exp_energy_mean_10runs.csv, "
+                                                                          "exp_energy_band_10runs.csv"})
+        written += [f"figures/{base.name}.png", f"figures/{base.name}.svg"]
+    return written
+
+
 # ----------------------------------------------------------------------------- standalone
 class _Parser(argparse.ArgumentParser):
     def error(self, message):
@@ -233,6 +467,8 @@ def main(argv=None) -> int:
     p = _Parser(prog="acrolearn")
     sub = p.add_subparsers(dest="cmd", parser_class=_Parser)
     add_rig_parser(sub, _Parser)
+    rp = sub.add_parser("reproduce", help="the paper's experimental study on the twin")
+    add_experiment_parser(rp.add_subparsers(dest="what", parser_class=_Parser))
     try:
         args = p.parse_args(argv)
     except _Usage as e:

@@ -120,6 +120,9 @@ def test_split_means_on_synthetic_episodes():
     assert curves.first_reach([1, 2, 3], [1.0, 4.35, 4.2], 4.3) == 2
     assert curves.first_reach([1, 2], [1.0, 2.0], 4.3) is None
     assert curves.at_episodes([1, 3], [5.0, 6.0], (1, 2, 3)) == {1: 5.0, 2: None, 3: 6.0}
+    from acrolearn.rig.experiment import block_means
+
+    assert block_means(np.arange(1, 16), np.r_[np.ones(10), 3 * np.ones(5)]) == {"1-10": 1.0, "11-20": 3.0}
 
 
 def test_steps_from_log_keeps_each_completed_episode_once():

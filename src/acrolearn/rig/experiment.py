@@ -309,6 +309,8 @@ def summarize_experiment(exp: Experiment, cfg_dict: dict, g: dict, target: float
     s["first_episode"] = {k: float(np.nanmean(g[k][:, 0])) for k in ("swingup_reward", "hold_reward", "mean_energy")}
     s["mean_over_runs_at"] = {k: curves.at_episodes(eps, np.nanmean(g[k], axis=0), REPORT_EPISODES)
                               for k in ("swingup_reward", "hold_reward", "mean_energy", "hold_energy")}
+    s["blocks_of_10"] = {k: block_means(eps, np.nanmean(g[k], axis=0))
+                         for k in ("swingup_reward", "hold_reward", "mean_energy", "hold_energy")}
     hm = np.nanmean(g["hold_energy"], axis=0)
     s["hold_energy_first_reaches"] = {f"{lv:g}": curves.first_reach(eps, hm, lv) for lv in (round(0.9 * target, 6), 4.3)}
     s["grid_exits"] = int(np.nansum(g["grid_exits"]))
@@ -322,10 +324,25 @@ def summarize_experiment(exp: Experiment, cfg_dict: dict, g: dict, target: float
         if key == "energy_band":
             continue
         x, y = paper_curve(f)
-        paper[key] = {"file": f, "at": curves.at_episodes(x, y, REPORT_EPISODES)}
+        paper[key] = {"file": f, "at": curves.at_episodes(x, y, REPORT_EPISODES), "blocks_of_10": block_means(x, y)}
+        if key == "energy_mean":
+            paper[key]["first_reaches"] = {f"{lv:g}": curves.first_reach(x, y, lv)
+                                           for lv in (round(0.9 * target, 6), 4.3)}
     if paper:
         s["paper"] = paper
     return s
+
+
+def block_means(episodes, curve, size: int = 10) -> dict[str, float | None]:
+    """Mean of ``curve`` over episodes 1-10, 11-20, ... (the episodes present in each block)."""
+    e = np.asarray(episodes)
+    c = np.asarray(curve, dtype=float)
+    out = {}
+    top = int(e.max()) if e.size else 0
+    for lo in range(1, top + 1, size):
+        m = (e >= lo) & (e < lo + size) & np.isfinite(c)
+        out[f"{lo}-{lo + size - 1}"] = round(float(c[m].mean()), 4) if m.any() else None
+    return out
 
 
 def _n_states(cfg_dict: dict) -> int:

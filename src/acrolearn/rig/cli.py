@@ -257,11 +257,10 @@ def _check_out(out: Path, overwrite: bool) -> Path:
 
 
 def cmd_reproduce_experiment(args) -> int:
-    import shutil
+    """``acrolearn reproduce experiment``: check everything, then the runs, then the outputs (docs/rig.md)."""
     import time
 
-    from .experiment import (collect, db_rows, episodes_csv, experiment_config, jobs_for, load_study, parse_only,
-                             plan, run_jobs, summarize)
+    from .experiment import load_study, parse_only, plan
 
     t0 = time.perf_counter()
     try:

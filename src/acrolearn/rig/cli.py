@@ -262,7 +262,10 @@ def cmd_reproduce_experiment(args) -> int:
 
     from .experiment import load_study, parse_only, plan
 
+    from ..provenance import provenance
+
     t0 = time.perf_counter()
+    provenance()  # read (and cached) now: the summary records the code that ran, not a later checkout
     try:
         study = load_study()
         names = parse_only(study, args.only)

@@ -1054,6 +1054,9 @@ def make_parser() -> argparse.ArgumentParser:
     ex.add_argument("--prefix", default="acrolearn_", help="prefix of every C name (default: acrolearn_)")
     ex.add_argument("--overwrite", action="store_true", help="replace an existing header")
     ex.set_defaults(func=cmd_export)
+    from .rig.cli import add_experiment_parser
+
+    add_experiment_parser(rsub)  # reproduce experiment: the experimental study on the twin
     return p
 
 

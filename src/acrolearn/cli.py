@@ -694,18 +694,31 @@ def cmd_robustness(args) -> int:
     return 0
 
 
+def _levels(text: str) -> tuple[float, ...]:
+    """``--levels 0.75,1.0``: energy targets H_d / alpha, each in (0, 2)."""
+    try:
+        out = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise ConfigError(f"--levels: a comma-separated list of H_d / alpha values in (0, 2); got {text!r}") from None
+    if not out or any(not (0.0 < x < 2.0) for x in out):
+        raise ConfigError(f"--levels: each H_d / alpha must lie in (0, 2); got {text!r}")
+    return out
+
+
 def cmd_tune(args) -> int:
     from .compare import tune
 
     try:
-        res = tune(args.controller, args.actuator, workers=args.workers)
+        levels = _levels(args.levels) if args.levels else None
+        res = tune(args.controller, args.actuator, workers=args.workers, **({"levels": levels} if levels else {}))
     except ConfigError as e:
         return _err(str(e), 2)
     if args.json:
         print(json.dumps(res))
         return 0
-    print(f"[{args.controller}.{args.actuator}]  # acrolearn tune --controller {args.controller} "
-          f"--actuator {args.actuator}")
+    block = args.controller if not args.levels else f"{args.controller}-ico"
+    print(f"[{block}.{args.actuator}]  # acrolearn tune --controller {args.controller} "
+          f"--actuator {args.actuator}" + (f" --levels {args.levels}" if args.levels else ""))
     for k, v in res["best"].items():
         print(f"{k} = {v}")
     print(f"score = {res['best_score']:.4f}\nworst = {res['table'][0]['worst']:.4f}")
@@ -1000,6 +1013,8 @@ def make_parser() -> argparse.ArgumentParser:
     tu = sub.add_parser("tune", help="grid-search the gains of a classical controller (presets/controllers.toml)")
     tu.add_argument("--controller", required=True, choices=["smc", "pumping"])
     tu.add_argument("--actuator", choices=["paper", "physical"], default="paper")
+    tu.add_argument("--levels", help="H_d / alpha values to tune for, comma-separated (default 0.75,1.0,1.2, "
+                                     "the comparison's; 1.3 is the ICO's target, used by `robustness`)")
     tu.add_argument("--workers", type=int)
     tu.add_argument("--json", action="store_true")
     tu.set_defaults(func=cmd_tune)

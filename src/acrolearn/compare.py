@@ -45,14 +45,17 @@ def level_config(level: float, actuator: str, base: str = "ico", overrides: dict
                               "actuator.model": actuator, **(overrides or {})})
 
 
-def load_gains(actuator: str) -> dict:
-    """The tuned gains of ``presets/controllers.toml`` for ``actuator``."""
+def load_gains(actuator: str, target: str = "") -> dict:
+    """The tuned gains of ``presets/controllers.toml`` for ``actuator``: tuned for the
+    comparison's levels (``target=""``) or for the ICO's H_d = 1.3 alpha (``target="ico"``)."""
     data = tomllib.loads((resources.files("acrolearn") / "presets" / "controllers.toml").read_text())
+    suffix = f"-{target}" if target else ""
     try:
-        return {k: {p: v for p, v in data[k][actuator].items() if p not in ("score", "worst")}
+        return {k: {p: v for p, v in data[k + suffix][actuator].items() if p not in ("score", "worst")}
                 for k in ("smc", "pumping")}
     except KeyError:
-        raise ConfigError(f"--actuator: no tuned gains for {actuator!r} in presets/controllers.toml") from None
+        raise ConfigError(f"--actuator: no tuned gains for {actuator!r}{' at the ICO target' if target else ''} "
+                          "in presets/controllers.toml") from None
 
 
 def make_controller(kind: str, params: dict, policy=None, cfg: Config | None = None):

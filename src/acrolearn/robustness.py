@@ -193,7 +193,7 @@ def default_controllers(paper_policy=None, physical_policy=None, train_runs: int
         res = train(cfg, workers=workers)
         out[label] = ("learned", res[0].model.policy.copy(), cfg)
     phys = load_preset("ico", {"actuator.model": "physical"})
-    gains = load_gains("physical")
+    gains = load_gains("physical", target="ico")  # tuned at the nominal plant's H_d = 1.3 alpha
     out["energy pumping (physical actuator)"] = ("pumping", gains["pumping"], phys)
     out["sliding mode (physical actuator)"] = ("smc", gains["smc"], phys)
     return out

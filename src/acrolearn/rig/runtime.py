@@ -1,4 +1,4 @@
-"""The rig's runtime: fixed-rate loop, the paper's learner on the IMU, braking, safe stop, resume.
+"""The rig's runtime: fixed-rate loop, the tabular learner on the IMU, braking, safe stop, resume.
 
 One tick per IMU sample (``imu.sample_rate_hz``) at absolute deadlines t0 + k T of an
 injectable clock (simulated for tests and the twin, ``time.monotonic`` on the rig): read
@@ -8,6 +8,12 @@ discretise (theta, theta_d) on the learn config's grid, take the learner's polic
 and write it.  A tick that starts after its deadline is an overrun: counted, logged, and
 ticks it missed entirely are skipped (the schedule never drifts); too many in a row or in
 an episode stop the rig.
+
+The learner is the paper's (the state is the grid cell) or the general learner of
+docs/general-learner.md (``[learner]``: elbow cells, elbow memory, held decisions, decaying
+and temporally extended exploration; states by :mod:`acrolearn.encoder`).  The rig does not
+measure the elbow angle u: the general learner's state uses the commanded servo setpoint,
+which the runtime knows, and the elbow memory follows the setpoint's motion.
 
 Between episodes the transitions are merged and policy iteration runs in a thread while
 the braking function (link 2 as an active damper: elbow at neutral - gain * theta_d, low-passed)
@@ -40,6 +46,7 @@ import numpy as np
 
 from ..actuators import action_codes, actuator_array, apply_action
 from ..config import Config, ConfigError
+from ..encoder import encode, encoder_array, memory_after, n_states
 from ..grid import TERMINAL, grid_array, solver_order, state_index
 from ..learner import TabularModel
 from ..provenance import provenance
@@ -165,7 +172,7 @@ def _r(x, n=5):
 
 # ----------------------------------------------------------------------------- runtime
 class RigRuntime:
-    """The paper's ICO_exp on an IMU, a servo and a clock (rig or twin)."""
+    """ICO_exp (the paper's learner, or the general learner) on an IMU, a servo and a clock (rig or twin)."""
 
     def __init__(self, rs, cfg: Config, devices, out: Path | None = None, seed: int | None = None, echo=None):
         self.rs = rs
@@ -181,14 +188,21 @@ class RigRuntime:
             raise ConfigError(f"imu.sample_rate_hz: run.dt = {cfg.run.dt} s must be a whole number of IMU periods "
                               f"({rs.imu.period * 1e3:g} ms)")
         self.ticks_per_decision = int(round(n))
-        if not getattr(cfg.learner, "is_paper_learner", True):
-            raise ConfigError("learner: the rig runtime runs the paper's learner only (elbow_cells = 1, "
-                              "elbow_memory = none, hold_steps = 1, epsilon_decay = 0, explore_decisions = 1)")
+        # the paper's learner keeps its own code path (bit-identical to the runtime before the
+        # general learner existed); any other [learner] setting takes the general path
+        self.general = not cfg.learner.is_paper_learner
         self.G = grid_array(cfg.grid)
         self.T = task_array(cfg)
         self.A = actuator_array(cfg.actuator, cfg.run.dt, cfg.run.substeps)
         self.codes = action_codes(cfg.actuator.actions)
         self.terminal = int(self.G[TERMINAL])
+        if self.general:
+            self.E = encoder_array(cfg)
+            self.n_states = n_states(cfg)
+        else:
+            self.E = None
+            self.n_states = cfg.grid.n_states
+        self.model_terminal = self.n_states - 1  # the learner's terminal state (the grid's for the paper)
         self.loop = RateLoop(self.clock, rs.imu.period, rs.runtime.max_consecutive_overruns)
         self.est = AngleEstimator(rs.imu, rs.estimation)
         self.out = Path(out) if out is not None else None
@@ -251,6 +265,9 @@ class RigRuntime:
         state_index(0.1, 0.1, self.G)
         energy_and_reward(0.1, 0.99, self.T)
         apply_action(int(self.codes[0]), self.servo.map.neutral, self.A)
+        if self.general:
+            encode(0, self.servo.map.neutral, 0, self.E)
+            memory_after(0, 0, 0.1, self.E)
         if self.twin is not None:
             self.twin.power_since()
 
@@ -331,8 +348,16 @@ class RigRuntime:
     # -- the learner ------------------------------------------------------------------------
     def new_model(self) -> TabularModel:
         g = self.cfg.grid
+        if self.general:  # the grid's band ordering does not apply to an encoded state space
+            return TabularModel(self.n_states, len(self.codes), self.cfg.learner.successor_slots)
         return TabularModel(g.n_states, len(self.codes), self.cfg.learner.successor_slots,
                             order=solver_order(g.n_theta, g.n_thetad))
+
+    @property
+    def gamma_decision(self) -> float:
+        """The discount of one transition: gamma per control step, gamma^k for a decision of k steps."""
+        le = self.cfg.learner
+        return le.gamma ** le.hold_steps if self.general else le.gamma
 
     def episode(self, k: int, model: TabularModel, rng: np.random.Generator) -> dict:
         """One episode of ``run.episode_seconds``: decisions every ``run.dt``, every step logged."""
@@ -408,6 +433,139 @@ class RigRuntime:
                 "grid_exits": exits, "explored": explored, "overruns": self.episode_overruns,
                 "wall_s": time.perf_counter() - t_wall, **self.loop.jitter()}
 
+    def episode_general(self, k: int, model: TabularModel, rng: np.random.Generator) -> dict:
+        """One episode of the general learner (docs/general-learner.md) on the rig.
+
+        The state is :func:`acrolearn.encoder.encode` of the (theta, theta_d) cell, the elbow
+        cell of the *commanded* setpoint (the rig measures no elbow angle; the servo is
+        assumed to reach its setpoint within a decision, as the angle step is its travel in
+        one) and the elbow memory, which follows the setpoint's motion.  A decision is held
+        for ``learner.hold_steps`` control steps and is one transition, its reward the
+        gamma-discounted sum of its steps' rewards; a grid exit and the episode's last step
+        end it early.  Exploration: with probability ``learner.epsilon_at(k - 1)`` (episode
+        k = 1 is the engine's episode 0) a decision is random, and with ``explore_decisions``
+        Z > 1 that action is kept for 1 ... Z decisions, the duration drawn from the rest of
+        the same uniform (as ``engine.run_steps`` does).  One uniform per decision.
+        """
+        cfg = self.cfg
+        le = cfg.learner
+        E = self.E
+        n = cfg.run.steps_per_episode
+        dt = cfg.run.dt
+        eps = le.epsilon_at(k - 1)
+        na = len(self.codes)
+        hold = le.hold_steps
+        zmax = le.explore_decisions
+        gamma = le.gamma
+        penalty = float(self.T[PENALTY])
+        after = int(round(cfg.task.metric_after_s / dt))
+        log_s = np.zeros(n, dtype=np.int64)
+        log_a = np.zeros(n, dtype=np.int64)
+        log_s2 = np.zeros(n, dtype=np.int64)
+        log_r = np.zeros(n)
+        rewards = np.zeros(n)
+        energies = np.zeros(n)
+        ntr = 0
+        exits = decisions = explored = repeats = 0
+        c = self.servo.setpoint if self.servo.setpoint is not None else self.servo.map.neutral
+        g = int(state_index(self.est.theta, self.est.theta_d, self.G))
+        m = 0  # elbow memory (direction: 0 down / 1 up; last action)
+        rep = 0  # decisions an exploratory action still lasts
+        left = 0  # control steps left of the decision in flight
+        a = 0
+        tr_s, tr_r, tr_d = 0, 0.0, 1.0
+        self.episode_overruns = 0
+        self.loop.reset_stats()
+        if self.twin is not None:
+            self.twin.power_since()
+        t_wall = time.perf_counter()
+        for i in range(n):
+            c0 = time.perf_counter()
+            s = int(encode(g, c, m, E))
+            decided = left <= 0
+            kind = None
+            if decided:
+                x = rng.random()
+                if rep > 0:  # an exploratory action that lasts several decisions
+                    rep -= 1
+                    explored += 1
+                    repeats += 1
+                    kind = "repeat"
+                elif x < eps:
+                    y = x / eps * na
+                    a = min(int(y), na - 1)
+                    if zmax > 1:  # its duration from the rest of the same draw: 0 ... zmax-1 repeats
+                        rep = min(int((y - a) * zmax), zmax - 1)
+                    explored += 1
+                    kind = "explore"
+                else:
+                    a = int(model.policy[s])
+                    kind = "greedy"
+                decisions += 1
+                tr_s, tr_r, tr_d = s, 0.0, 1.0
+                left = hold
+            left -= 1
+            c_old = c
+            c = float(apply_action(int(self.codes[a]), c, self.A))
+            c = self.servo.set_angle(c)
+            spent = time.perf_counter() - c0
+            late_max = 0.0
+            for _ in range(self.ticks_per_decision):
+                late_max = max(late_max, self.tick())
+                self.compute_tick.append(self._tick_compute)
+            c0 = time.perf_counter()
+            th, om = self.est.theta, self.est.theta_d
+            g2 = int(state_index(th, om, self.G))
+            e, r = energy_and_reward(om, math.cos(th), self.T)
+            if g2 == self.terminal:
+                r = penalty
+                exits += 1
+            tr_r += tr_d * r
+            tr_d *= gamma
+            m = int(memory_after(m, a, c - c_old, E))
+            s2 = int(encode(g2, c, m, E))
+            ends = left <= 0 or g2 == self.terminal or i == n - 1
+            if ends:
+                log_s[ntr], log_a[ntr], log_s2[ntr], log_r[ntr] = tr_s, a, s2, tr_r
+                ntr += 1
+                left = 0
+            self.compute_decision.append(spent + time.perf_counter() - c0)
+            rewards[i] = r
+            energies[i] = e
+            rec = {"type": "step", "ep": k, "i": i, "t": _r((i + 1) * dt, 3), "theta": _r(th), "theta_d": _r(om),
+                   "s": s, "a": a, "u_cmd_deg": _r(math.degrees(c), 3), "s2": s2, "r": _r(r), "E": _r(e),
+                   "power_w": _r(self.twin.power_since(), 6) if self.twin is not None else None,
+                   "late_ms": _r(late_max * 1e3, 3), "overruns": self.loop.overruns,
+                   "g": g, "m": m, "decision": kind}
+            if self.twin is not None:
+                tr = self.twin.truth()
+                rec["true_theta"] = _r(tr["theta"] % (2 * math.pi))
+                rec["true_theta_d"] = _r(tr["theta_d"])
+            self._write(rec)
+            frac = self.episode_overruns / max(1, (i + 1) * self.ticks_per_decision)
+            if i >= 10 and frac > self.rs.runtime.max_overrun_fraction:
+                raise OverrunError(f"{self.episode_overruns} of {(i + 1) * self.ticks_per_decision} ticks "
+                                   f"overran in episode {k}")
+            if g2 == self.terminal:
+                # restart at rest: the next decision's state (the brake leaves the setpoint at
+                # neutral; the memory is kept, as the engine's restart keeps it) is the
+                # terminal state's successor
+                self.brake()
+                c = self.servo.setpoint
+                g = int(state_index(self.est.theta, self.est.theta_d, self.G))
+            else:
+                g = g2
+        swing = rewards[:after] if after > 0 else rewards
+        hold_r = rewards[after:]
+        return {"log": (log_s, log_a, log_s2, log_r), "transitions": ntr, "n": n, "episode": k,
+                "mean_reward": float(rewards.mean()), "swing_reward": float(swing.mean()) if swing.size else None,
+                "hold_reward": float(hold_r.mean()) if hold_r.size else None,
+                "mean_energy": float(energies.mean()),
+                "hold_energy": float(energies[after:].mean()) if n > after else None,
+                "grid_exits": exits, "explored": explored, "decisions": decisions, "explore_repeats": repeats,
+                "epsilon": eps, "overruns": self.episode_overruns,
+                "wall_s": time.perf_counter() - t_wall, **self.loop.jitter()}
+
     def save(self, model: TabularModel, episodes_done: int):
         from ..artifacts import save_model
 
@@ -423,9 +581,10 @@ class RigRuntime:
         from ..artifacts import load_model
 
         model, _, meta = load_model(p, expect=self.cfg)
-        g = self.cfg.grid
-        model.order = solver_order(g.n_theta, g.n_thetad)
-        model.border = int(np.argmax(model.order))
+        if not self.general:
+            g = self.cfg.grid
+            model.order = solver_order(g.n_theta, g.n_thetad)
+            model.border = int(np.argmax(model.order))
         return model, int(meta.get("episodes_done", 0))
 
     def header(self, kind: str) -> dict:
@@ -455,14 +614,15 @@ class RigRuntime:
             self.brake()
             for k in range(done + 1, total + 1):
                 rng = np.random.default_rng([self.seed, k])
-                st = self.episode(k, model, rng)
+                st = (self.episode_general if self.general else self.episode)(k, model, rng)
                 log_s, log_a, log_s2, log_r = st.pop("log")
+                n_tr = st.pop("transitions", st["n"])
                 restart = self.cfg.task.terminal_model == "restart"
-                model.merge(log_s, log_a, log_s2, log_r, st["n"], self.terminal, restart)
+                model.merge(log_s, log_a, log_s2, log_r, n_tr, self.model_terminal, restart)
                 info: dict = {}
 
                 def work():
-                    info.update(model.policy_iteration(self.cfg.learner.gamma, self.cfg.learner.evaluation,
+                    info.update(model.policy_iteration(self.gamma_decision, self.cfg.learner.evaluation,
                                                        self.cfg.learner.tol, self.cfg.learner.max_policy_iterations))
 
                 th = threading.Thread(target=work, name="policy-iteration")

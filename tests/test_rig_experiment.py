@@ -22,9 +22,10 @@ SHORT = ["--set", "learn.set.run.episode_seconds=6.0", "--set", "learn.set.task.
 
 def test_presets_load_with_the_papers_state_counts():
     st = load_study()
-    assert st.names == list(PAPER_STATES) and st.runs == 2
+    # the paper's eight, then the general learner's ICO_exp_general (tests/test_rig_general.py)
+    assert st.names == list(PAPER_STATES) + ["ICO_exp_general"] and st.runs == 2
     cfgs = {}
-    for n, exp in st.experiments.items():
+    for n, exp in ((n, st.experiments[n]) for n in PAPER_STATES):
         cfg = experiment_config(exp, experiment_settings(exp))
         assert cfg.grid.n_states == exp.states == PAPER_STATES[n], n
         cfgs[n] = cfg
@@ -39,7 +40,7 @@ def test_presets_load_with_the_papers_state_counts():
     assert cfgs["C_mass"].plant.m_p == 0.076 and cfgs["C_mass"].plant_params.m2 == pytest.approx(0.118)
     assert cfgs["C_coarse_long"].actuator.actions == ("a1", "a2") and cfgs["C_coarse_long"].run.episode_seconds == 80
     assert cfgs["C_coarse_long_idle"].actuator.actions == ("a1", "a2", "a3")
-    for n, exp in st.experiments.items():  # everything but the preset's own change is ICO_exp's
+    for n, exp in ((n, st.experiments[n]) for n in PAPER_STATES):  # all but the preset's own change is ICO_exp's
         c = cfgs[n]
         assert (c.actuator.angle_step_deg, c.learner.gamma, c.task.metric_after_s) == \
             (ico.actuator.angle_step_deg, ico.learner.gamma, 20.0)

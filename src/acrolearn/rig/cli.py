@@ -415,7 +415,7 @@ def _figures(F, study, names, grouped, the_plan, fig_dir, paper_curve) -> list[s
     titles = {n: e.title for n, e in study.experiments.items()}
     for fname, spec in study.figures.items():
         members = [m for m in spec.get("members", []) if m in grouped]
-        if not members:
+        if not members or ("only_with" in spec and not any(m in grouped for m in spec["only_with"])):
             continue
         for phase, field in (("swingup", "swingup_reward"), ("hold", "hold_reward")):
             curves = {m: (grouped[m]["episodes"], grouped[m][field]) for m in members}

@@ -82,9 +82,10 @@ def load_study(text: str | None = None) -> Study:
                                 states=int(e["states"]), set=dict(e.get("set", {})), paper=dict(e.get("paper", {})))
     figs = dict(d.get("figure", {}))
     for fname, f in figs.items():
-        for m in f.get("members", []):
-            if m not in exps:
-                raise ConfigError(f"figure.{fname}.members: unknown experiment {m!r}")
+        for key in ("members", "only_with"):
+            for m in f.get(key, []):
+                if m not in exps:
+                    raise ConfigError(f"figure.{fname}.{key}: unknown experiment {m!r}")
     return Study(runs=int(st.get("runs", 2)), smooth_episodes=int(st.get("smooth_episodes", 10)),
                  experiments=exps, figures=figs)
 
@@ -229,9 +230,14 @@ def plan(study: Study, names: list[str], runs: int, episodes: int | None, seed: 
         if not 0 < ts < te:
             raise ConfigError(f"task.metric_after_s: the swing-up / hold split must lie inside the episode "
                               f"(0, {te:g}) s, got {ts:g} (experiment {n})")
-        if cfg.grid.n_states != exp.states:
+        from ..encoder import n_states
+
+        if cfg.learner.is_paper_learner and cfg.grid.n_states != exp.states:
             raise ConfigError(f"experiment {n}: the grid gives {cfg.grid.n_states} states, the paper's table "
                               f"{exp.states} (check --set grid.*)")
+        if not cfg.learner.is_paper_learner and n_states(cfg) != exp.states:  # the general learner's encoded states
+            raise ConfigError(f"experiment {n}: the state encoder gives {n_states(cfg)} states, the preset "
+                              f"{exp.states} (check --set learner.*, grid.*)")
         exps[n] = {"rig_settings": rs.to_dict(), "config": cfg.to_dict()}
     return {"experiments": exps, "runs": int(runs), "episodes": episodes, "seed": int(seed)}
 
@@ -346,9 +352,11 @@ def block_means(episodes, curve, size: int = 10) -> dict[str, float | None]:
 
 
 def _n_states(cfg_dict: dict) -> int:
-    from ..config import GridParams
+    """The learner's states: the grid's for the paper's learner, the encoded ones for the general learner."""
+    from ..config import Config
+    from ..encoder import n_states
 
-    return GridParams(**cfg_dict["grid"]).n_states
+    return n_states(Config.from_dict(cfg_dict))
 
 
 def summarize(study: Study, the_plan: dict, grouped: dict[str, dict]) -> dict:

@@ -834,6 +834,7 @@ def cmd_reproduce_all(args) -> int:
         ["reproduce", "rotation", "--db", db, "--out", str(parts / "rotation"), "--overwrite", "--runs",
          str(args.runs)],
         ["robustness", "--db", db, "--out", str(parts / "robustness"), "--overwrite"],
+        ["reproduce", "experiment", "--db", db, "--out", str(parts / "experiment"), "--overwrite", "--runs", str(args.runs)],
         ["report", "--db", db, "--out", str(out)],
     ]
     for st in steps:

@@ -351,7 +351,8 @@ def build_db_report(store, out: Path, actuators: list[str] | None = None) -> Pat
     comparisons = {a: store.comparison(a) for a in (actuators or ("paper", "physical"))}
     comparisons = {a: c for a, c in comparisons.items() if c is not None}
     robust = store.robustness_rows()
-    if not studies and not comparisons and not robust:
+    exps = experiment_data(store)
+    if not studies and not comparisons and not robust and not exps:
         raise ReportInputError(f"--db: {store.path} holds no study or training yet (run `acrolearn study run` or "
                                "`acrolearn train --db`)")
 
@@ -371,6 +372,8 @@ def build_db_report(store, out: Path, actuators: list[str] | None = None) -> Pat
             toc.append("<li><a href='#general'>the general learner beside the paper's</a></li>")
         if robust:
             toc.append("<li><a href='#robustness'>robustness</a></li>")
+        if exps:
+            toc.append("<li><a href='#experiments'>the experimental study on the rig's twin</a></li>")
         toc.append("</ul>")
         body.append("".join(toc))
         for act in acts:
@@ -440,6 +443,8 @@ def build_db_report(store, out: Path, actuators: list[str] | None = None) -> Pat
             body.append(_general_section(figs, store, general))
         if robust:
             body.append(_robustness_section(figs, robust))
+        if exps:
+            body.append(_experiment_section(figs, exps))
         figs.flush()
         (stage / "index.html").write_text(_page("acrolearn report: the paper's simulation study", body,
                                                 str(store.path)))
@@ -568,6 +573,154 @@ def _robustness_section(figs: _Figures, rows) -> str:
         h.append("</table>")
     for n in names:
         h.append(_Figures._html(n[:-4], n[:-4].replace("-", " ")))
+    return "".join(h)
+
+
+# ----------------------------------------------------------------------------- experiments
+_EXP_FIELDS = ("swingup_reward", "hold_reward", "hold_energy", "mean_energy")
+# a configuration the paper did not run, and the paper's measured one it is compared with
+_EXP_REFERENCE = {"ICO_exp_general": "ICO_exp"}
+
+
+def experiment_data(store) -> dict[str, dict]:
+    """The ``experiments`` table (``acrolearn reproduce experiment --db``) grouped per configuration.
+
+    Returns label -> {experiment, config_id, cfg, episodes, runs, swingup_s, hold_s, and one
+    (runs x episodes) array per field of ``_EXP_FIELDS``}; the label is the experiment's name
+    (with the config_id's start when one experiment was stored under several configs).  Empty
+    when the table is missing or has no rows.
+    """
+    if not store.has_table("experiments"):
+        return {}
+    rows = store.con.execute(
+        "SELECT experiment, config_id, run, episode, swingup_end_s, hold_end_s, " + ", ".join(_EXP_FIELDS) +
+        " FROM experiments ORDER BY experiment, config_id, run, episode").fetchall()
+    groups: dict[tuple[str, str], list] = {}
+    for r in rows:
+        groups.setdefault((r[0], r[1]), []).append(r)
+    names = [n for n, _ in groups]
+    out = {}
+    for (name, cid), rr in groups.items():
+        label = name if names.count(name) == 1 else f"{name} ({cid[:8]})"
+        eps = sorted({r[3] for r in rr})
+        runs = sorted({r[2] for r in rr})
+        ei = {e: j for j, e in enumerate(eps)}
+        ri = {x: i for i, x in enumerate(runs)}
+        d = {"experiment": name, "config_id": cid, "episodes": np.array(eps), "runs": runs,
+             "swingup_s": (0.0, float(rr[0][4])), "hold_s": (float(rr[0][4]), float(rr[0][5]))}
+        for k, f in enumerate(_EXP_FIELDS):
+            a = np.full((len(runs), len(eps)), np.nan)
+            for r in rr:
+                if r[6 + k] is not None:
+                    a[ri[r[2]], ei[r[3]]] = r[6 + k]
+            d[f] = a
+        try:
+            d["cfg"] = store.config(cid)
+        except KeyError:
+            d["cfg"] = None
+        out[label] = d
+    return out
+
+
+def _last10(a: np.ndarray) -> str:
+    if a.size == 0 or not np.isfinite(a).any():
+        return "—"
+    per_run = np.nanmean(a[:, -10:], axis=1)
+    return f"{per_run.mean():.2f} ± {per_run.std():.2f}"
+
+
+def _experiment_section(figs: _Figures, exps: dict[str, dict]) -> str:
+    """The experimental study on the twin: the paper's figures (swing-up, hold, scaled energy) with
+    the twin's curves beside the paper's measured ones, and a table per configuration."""
+    from .rig import curves as rig_curves
+    from .rig import figures as F
+    from .rig.experiment import load_study, paper_curve
+
+    study = load_study()
+    known = study.experiments
+    ico = known.get("ICO_exp")
+
+    def paper_last10(fname):
+        x, y = paper_curve(fname)
+        m = x > x.max() - 10
+        return float(np.mean(y[m]))
+
+    h = ["<h2 id='experiments'>The experimental study on the rig's digital twin</h2>",
+         "<p><code>acrolearn reproduce experiment --db</code> (docs/rig.md, \"The experimental study on the twin\"): "
+         "each configuration learns on the rig runtime driving the twin (simulated clock). Swing-up = mean reward "
+         "per step of the steps ending in (0, T<sub>s</sub>] s, hold = those ending in (T<sub>s</sub>, episode end]; "
+         "H̃ = scaled energy. \"Last 10\": mean ± σ over runs of each run's mean over its last 10 episodes. The "
+         "paper's values are its measured rig curves (ICO<sub>exp</sub> and C<sub>coarse,long</sub>; its "
+         "configuration figures have no data, so there ICO<sub>exp</sub>'s curves are the reference), dashed in "
+         "the figures.</p>",
+         "<table><tr><th>configuration</th><th>description</th><th>learner</th><th>states</th><th>runs × episodes"
+         "</th><th>swing-up, last 10</th><th>hold, last 10</th><th>hold-phase H̃, last 10</th>"
+         "<th>hold-phase H̃ ≥ 0.9 H̃<sub>d</sub> at episode</th><th>paper: swing-up / hold / H̃, last 10</th></tr>"]
+    targets = {}
+    for label, d in exps.items():
+        cfg = d["cfg"]
+        exp = known.get(d["experiment"])
+        tgt = float(cfg.task.target) if cfg is not None else 4.4
+        targets[label] = tgt
+        first = rig_curves.first_reach(d["episodes"], np.nanmean(d["hold_energy"], axis=0), 0.9 * tgt)
+        ref_name = _EXP_REFERENCE.get(d["experiment"], d["experiment"])
+        ref = known[ref_name].paper if ref_name in known else {}
+        pap = []
+        for key in ("swingup", "hold"):
+            pap.append(f"{paper_last10(ref[key]):.2f}" if key in ref else "—")
+        e_ref = ref.get("energy_mean")  # the paper's 10-run energy curve is ICO_exp's
+        pap.append(f"{paper_last10(e_ref):.2f}" if e_ref else "—")
+        pap = " / ".join(pap) + (f" ({ref_name}'s)" if ref_name != d["experiment"] and ref else "")
+        learner = ("—" if cfg is None else "paper's" if cfg.learner.is_paper_learner else
+                   f"general (elbow cells {cfg.learner.elbow_cells}, memory {cfg.learner.elbow_memory}, "
+                   f"hold {cfg.learner.hold_steps}, ε decay {cfg.learner.epsilon_decay:g}, "
+                   f"exploration 1…{cfg.learner.explore_decisions} decisions)")
+        h.append(f"<tr><td><b>{html.escape(label)}</b></td>"
+                 f"<td>{html.escape(cfg.description if cfg is not None else '')}</td><td>{html.escape(learner)}</td>"
+                 f"<td class=num>{n_states_of(cfg) if cfg is not None else '—'}</td>"
+                 f"<td class=num>{len(d['runs'])} × {d['episodes'].size}</td>"
+                 f"<td class=num>{_last10(d['swingup_reward'])}</td><td class=num>{_last10(d['hold_reward'])}</td>"
+                 f"<td class=num>{_last10(d['hold_energy'])}</td><td class=num>{first if first else 'not reached'}"
+                 f"</td><td class=num>{html.escape(pap)}</td></tr>")
+    h.append("</table>")
+    titles = {lab: (known[d["experiment"]].title if d["experiment"] in known else lab) for lab, d in exps.items()}
+    by_exp = {d["experiment"]: lab for lab, d in exps.items()}
+    groups = {}
+    for fname, spec in study.figures.items():
+        members = [by_exp[m] for m in spec.get("members", []) if m in by_exp]
+        if members and ("only_with" not in spec or any(m in by_exp for m in spec["only_with"])):
+            groups[fname] = (spec.get("caption", fname), members, spec.get("members", []))
+    placed = {m for _, ms, _ in groups.values() for m in ms}
+    rest = [lab for lab in exps if lab not in placed]
+    if rest:
+        groups["other"] = ("Other configurations", rest, ["ICO_exp"])
+    for fname, (caption, members, spec_members) in groups.items():
+        for phase, field in (("swingup", "swingup_reward"), ("hold", "hold_reward")):
+            cur = {m: (exps[m]["episodes"], exps[m][field]) for m in members}
+            ref = {m: paper_curve(known[m].paper[phase]) for m in spec_members
+                   if m in known and phase in known[m].paper}
+            wins = {m: exps[m]["swingup_s" if phase == "swingup" else "hold_s"] for m in members}
+            name = "swing-up" if phase == "swingup" else "hold"
+            fig = F.phase_curves(cur, phase, windows=wins, reference=ref, titles={**titles, **{
+                m: known[m].title for m in ref if m in known}}, smooth=study.smooth_episodes,
+                title=f"{caption}: mean reward in the {name} phase")
+            h.append(figs.save(fig, f"experiment-{fname}-{phase}",
+                               f"{caption}: mean reward in the {name} phase, twin beside the paper's rig (dashed)",
+                               {"experiments": {m: exps[m]["config_id"] for m in members}, "source_table": "experiments",
+                                "paper_data": sorted(known[m].paper[phase] for m in ref)}))
+    for label, d in exps.items():
+        pm = pb = None
+        if ico is not None and "energy_mean" in ico.paper:
+            pm = paper_curve(ico.paper["energy_mean"])
+            pb = paper_curve(ico.paper["energy_band"])
+        fig = F.energy_band(d["episodes"], d["hold_energy"], targets[label], label="twin, hold-phase mean",
+                            paper_mean=pm, paper_band=pb,
+                            other={"twin, mean over the whole episode": (d["episodes"],
+                                                                         np.nanmean(d["mean_energy"], axis=0))},
+                            title=f"{titles[label]}: scaled energy per episode (paper: 10 rig runs, c_exp = 7.06)")
+        h.append(figs.save(fig, f"experiment-energy-{label}",
+                           f"{label}: scaled energy per episode, mean ± σ over runs, beside the paper's 10 rig runs",
+                           {"experiment": label, "config_id": d["config_id"], "source_table": "experiments"}))
     return "".join(h)
 
 

@@ -237,3 +237,23 @@ def test_report_from_a_database_with_only_experiments(tmp_path):
         store.close()
     assert "the experimental study on the rig's twin" in page
     assert "-2.50 ± 0.50" in page and "-8.00 ± 0.00" in page  # hold (runs -3, -2) and swing-up, last 10
+
+
+def test_real_time_loop_keeps_ticking_while_a_long_policy_iteration_runs(tmp_path, monkeypatch):
+    """On a real clock the loop goes on (servo at neutral) until policy iteration is done."""
+    import time as _time
+
+    from acrolearn.learner import TabularModel
+
+    cfg, d, rt = runtime(tmp_path, episode_seconds=2.0)
+    d.clock.simulated = False  # the runtime's view: not simulated (the twin still runs on its clock)
+    orig = TabularModel.policy_iteration
+
+    def slow(self, *a, **k):
+        _time.sleep(2.0)  # longer than the brake takes in real time on the twin
+        return orig(self, *a, **k)
+
+    monkeypatch.setattr(TabularModel, "policy_iteration", slow)
+    res = rt.learn(1)
+    assert res[0]["pi_wait_seconds"] > 0 and res[0]["pi_iterations"] >= 1
+    assert d.servo.setpoint == d.servo.map.neutral

@@ -630,14 +630,24 @@ class RigRuntime:
                 switch = sys.getswitchinterval()
                 sys.setswitchinterval(5e-4)
                 th.start()
+                waited = 0
                 try:
                     brake = self.brake()
+                    if not getattr(self.clock, "simulated", False):
+                        # real time: a policy iteration that outlasts the brake (the general
+                        # learner's larger space in plain Python) must not stall the loop; the
+                        # servo holds neutral while the filter and the schedule go on
+                        while th.is_alive():
+                            self.tick()
+                            waited += 1
                 finally:
                     th.join()
                     sys.setswitchinterval(switch)
                 self.save(model, k)
                 st.update({"pi_iterations": info.get("iterations"), "pi_seconds": info.get("seconds"),
                            "brake_seconds": brake["seconds"]})
+                if waited:
+                    st["pi_wait_seconds"] = round(waited * self.rs.imu.period, 3)
                 self._write({"type": "episode", **{key: (_r(v, 6) if isinstance(v, float) else v) for key, v in st.items()}})
                 self.log.sync()
                 results.append(st)

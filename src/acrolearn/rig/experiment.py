@@ -1,8 +1,9 @@
 """The paper's experimental study on the digital twin: presets, runs, summary, database rows.
 
 :func:`load_study` reads ``experiments.toml`` (ICO_exp, C_fine, C_coarse, C_idle, C_long,
-C_mass, C_coarse,long with and without a_idle; Table "Examined Acrobot configurations") and
-checks each configuration's state count against the paper's.  :func:`run_study` runs the
+C_mass, C_coarse,long with and without a_idle; Table "Examined Acrobot configurations"; and
+ICO_exp_general, ICO_exp with the general learner) and checks each configuration's state
+count against the paper's (the encoder's for the general learner).  :func:`run_study` runs the
 chosen experiments on the twin (simulated clock, as fast as the CPU allows; one process per
 run when ``workers > 1``), each run being the rig runtime (:class:`~.runtime.RigRuntime`) in
 its own folder, exactly as ``acrolearn rig learn --device twin`` runs it.  A run folder that

@@ -153,7 +153,7 @@ def test_robustness_end_to_end(tmp_path):
     assert r.returncode == 0, r.stderr
     scores = json.loads(r.stdout)
     assert {"paper learner (paper actuator)", "new learner (physical actuator)", "energy pumping (physical actuator)",
-            "sliding mode (physical actuator)"} <= set(scores)
+            "sliding mode (physical actuator)", "pumping + sliding mode (physical actuator)"} <= set(scores)
     for per in scores.values():
         assert set(per) == {"noise", "servo"}
         assert "nominal" in per["noise"] and len(per["noise"]) == 5 and len(per["servo"]) == 5
@@ -161,7 +161,7 @@ def test_robustness_end_to_end(tmp_path):
     import duckdb
 
     con = duckdb.connect(str(tmp_path / "r.duckdb"), read_only=True)
-    assert con.execute("SELECT count(*) FROM robustness").fetchall()[0][0] == 4 * 2 * 5
+    assert con.execute("SELECT count(*) FROM robustness").fetchall()[0][0] == 5 * 2 * 5
     con.close()
 
 

@@ -24,7 +24,7 @@ from importlib import resources
 import numpy as np
 
 from .config import Config, ConfigError, load_preset
-from .controllers import EnergyPumping, SlidingMode, TabularPolicy, metrics, simulate
+from .controllers import EnergyPumping, SlidingMode, Switch, TabularPolicy, metrics, simulate
 
 LEVELS = (0.75, 1.00, 1.20)  # H_d / alpha
 SMC_H0 = 0.70  # H0 / alpha of the SMC (the paper)
@@ -65,7 +65,9 @@ def make_controller(kind: str, params: dict, policy=None, cfg: Config | None = N
         return EnergyPumping(**params)
     if kind == "learned":
         return TabularPolicy(policy, cfg)
-    raise ConfigError(f"--controller: unknown controller {kind!r}; allowed: learned, smc, pumping")
+    if kind == "pumping+smc":  # composition: pumping swings up, the SMC holds (params: pumping, smc, band)
+        return Switch(EnergyPumping(**params["pumping"]), SlidingMode(**params["smc"]), band=params.get("band", 0.1))
+    raise ConfigError(f"--controller: unknown controller {kind!r}; allowed: learned, smc, pumping, pumping+smc")
 
 
 def _job(spec):

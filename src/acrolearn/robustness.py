@@ -17,7 +17,7 @@ import numpy as np
 
 from .closedloop import Observation, Plant
 from .config import Config, ConfigError, load_preset
-from .controllers import Controller, EnergyPumping, SlidingMode, TabularPolicy, evaluate
+from .controllers import Controller, TabularPolicy, evaluate
 
 # name -> (what it changes, unit, levels; the nominal level is the one equal to NOMINAL[name])
 PERTURBATIONS = {
@@ -85,14 +85,9 @@ def _job(spec):
     kind, params, cfg_toml, pert, level, seed, seconds, last = spec
     cfg = Config.from_toml(cfg_toml)
     pcfg = perturbed_config(cfg, pert, level)
-    if kind == "learned":
-        inner = TabularPolicy(params, cfg)
-    elif kind == "smc":
-        inner = SlidingMode(**params)
-    elif kind == "pumping":
-        inner = EnergyPumping(**params)
-    else:  # pragma: no cover - validated by the caller
-        raise ValueError(kind)
+    from .compare import make_controller
+
+    inner = make_controller(kind, {} if kind == "learned" else params, policy=params, cfg=cfg)
     noise = level if pert == "noise" else 0.0
     delay = int(round(level / 1000.0 / cfg.run.dt)) if pert == "delay" else 0
     ctrl = Perturbed(inner, noise=noise, delay_steps=delay, seed=seed)
@@ -103,7 +98,7 @@ def run(controllers: dict[str, tuple[str, object, Config]], perturbations=None, 
         seconds: float = 600.0, last_seconds: float = 300.0, workers: int | None = None) -> dict:
     """Evaluate every controller under every perturbation level.
 
-    controllers: label -> (kind "learned"|"smc"|"pumping", policy array or gains dict, the
+    controllers: label -> (kind "learned"|"smc"|"pumping"|"pumping+smc", policy array or gains dict, the
     nominal config it runs on).  Returns {"scores": label -> perturbation -> level name ->
     mean score, "std": ..., "rows": [...]}.
     """
@@ -196,4 +191,8 @@ def default_controllers(paper_policy=None, physical_policy=None, train_runs: int
     gains = load_gains("physical", target="ico")  # tuned at the nominal plant's H_d = 1.3 alpha
     out["energy pumping (physical actuator)"] = ("pumping", gains["pumping"], phys)
     out["sliding mode (physical actuator)"] = ("smc", gains["smc"], phys)
+    # the SMC regulates around the target orbit (the paper starts it at 0.7 alpha); from
+    # rest it needs a swing-up: composed with the pumping law, which hands over at 10 %
+    out["pumping + sliding mode (physical actuator)"] = (
+        "pumping+smc", {"pumping": gains["pumping"], "smc": gains["smc"], "band": 0.1}, phys)
     return out

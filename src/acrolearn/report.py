@@ -506,7 +506,7 @@ def _general_section(figs: _Figures, store, studies: list[dict]) -> str:
     curves = {f"{_LEARNERS[lab]}, {act} actuator": d.lc for (lab, act), d in sorted(data.items())
               if lab in _LEARNERS}
     if curves:
-        fig = plots.lc_bands(curves, "The paper's learner and the general learner on both actuator models")
+        fig = plots.lc_bands(curves, "Paper's learner and general learner, both actuators")
         h.append(figs.save(fig, "general-learners-lc-bands",
                            "LC30 (mean ± σ over runs) of the paper's learner (ICO) and the general learner "
                            "(ico-physical) under the paper and the physical actuator model",

@@ -156,14 +156,9 @@ class StepLog:
 
 def read_log(path: Path) -> list[dict]:
     """The log's records; a last line cut short by a kill is left out."""
-    out = []
-    with open(path) as f:
-        for line in f:
-            try:
-                out.append(json.loads(line))
-            except json.JSONDecodeError:
-                continue
-    return out
+    from .curves import read_steps
+
+    return read_steps(path)
 
 
 def _r(x, n=5):

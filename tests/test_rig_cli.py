@@ -147,3 +147,38 @@ def test_check_catches_a_wrong_axis_mapping(wrong, item, fix):
     items = {i.name: i for i in run_check(RigRuntime(told, cfg, d))}
     assert not items[item].ok and fix in items[item].fix
     assert items["imu found"].ok and items["servo sweep"].ok
+
+
+def test_run_a_learned_policy_without_exploring_or_learning(tmp_path, capsys):
+    import hashlib
+
+    learned = tmp_path / "learn"
+    code, out, err = run(["rig", "learn", "--device", "twin", "--episodes", "2", "--out", str(learned), *SHORT],
+                         capsys)
+    assert code == 0, err
+    model = learned / "model.npz"
+    before = hashlib.sha256(model.read_bytes()).hexdigest()
+    out_dir = tmp_path / "run"
+    code, out, err = run(["rig", "run", "--device", "twin", "--policy", str(model), "--seconds", "6",
+                          "--out", str(out_dir), "--json", *SHORT], capsys)
+    assert code == 0, err
+    summary = json.loads(out)
+    assert summary["grid_exits"] >= 0 and summary["mean_reward"] <= 0
+    recs = [json.loads(line) for line in (out_dir / "steps.jsonl").read_text().splitlines()]
+    steps = [r for r in recs if r["type"] == "step"]
+    (ep,) = [r for r in recs if r["type"] == "episode"]
+    assert len(steps) == 60 and ep["explored"] == 0 and recs[-1]["type"] == "done"
+    # the policy decides every step: the logged action is the model's greedy action of the logged state
+    from acrolearn.artifacts import load_model
+
+    m, _, _ = load_model(model)
+    assert all(r["a"] == int(m.policy[r["s"]]) for r in steps)
+    assert hashlib.sha256(model.read_bytes()).hexdigest() == before  # nothing learned, nothing written there
+    # bad input: one line, exit 2, nothing written
+    for argv, field in ((["--policy", str(tmp_path / "nope.npz")], "--policy"),
+                        (["--policy", str(model), "--seconds", "0"], "--seconds"),
+                        (["--policy", str(model), "--set", "learn.set.learner.elbow_cells=12"], "policy")):
+        target = tmp_path / f"bad-{field.strip('-')}"
+        code, out, err = run(["rig", "run", "--device", "twin", "--out", str(target), *argv], capsys)
+        assert code == 2 and len(err.strip().splitlines()) == 1 and field in err, err
+        assert not target.exists()

@@ -52,7 +52,14 @@ def add_rig_parser(subparsers, parser_class=argparse.ArgumentParser):
     le.add_argument("--seed", type=int, help="exploration seed")
     le.add_argument("--out", required=True, help="folder: steps.jsonl (every step), model.npz (resumable)")
     le.set_defaults(func=cmd_learn)
-    rg.set_defaults(func=lambda args: _err("rig: choose check, calibrate or learn", 2))
+    rr = rsub.add_parser("run", help="run a learned policy (MODEL.npz) with no exploration and no learning")
+    _common(rr)
+    rr.add_argument("--policy", required=True, help="MODEL.npz of `rig learn` (or of a training with the rig's "
+                                                    "grid, actions and encoder)")
+    rr.add_argument("--seconds", type=float, default=40.0, help="length of the run [s] (default 40)")
+    rr.add_argument("--out", required=True, help="folder for steps.jsonl (every step)")
+    rr.set_defaults(func=cmd_run)
+    rg.set_defaults(func=lambda args: _err("rig: choose check, calibrate, learn or run", 2))
     return rg
 
 
@@ -191,8 +198,8 @@ def cmd_learn(args) -> int:
     def line(st):
         if args.json:
             return
-        print(f"episode {st['episode']:3d}: swing-up [0,{cfg.task.metric_after_s:g}] s {st['swing_reward']:8.3f}  "
-              f"hold {st['hold_reward']:8.3f}  mean H~ {st['mean_energy']:5.2f}  exits {st['grid_exits']}  "
+        print(f"episode {st['episode']:3d}: swing-up [0,{cfg.task.metric_after_s:g}] s {_num(st['swing_reward'])}  "
+              f"hold {_num(st['hold_reward'])}  mean H~ {st['mean_energy']:5.2f}  exits {st['grid_exits']}  "
               f"PI {st['pi_iterations']} it {st['pi_seconds'] * 1e3:.0f} ms  overruns {st['overruns']}  "
               f"late p99 {st['late_p99_ms']:.2f} ms", flush=True)
 
@@ -206,19 +213,58 @@ def cmd_learn(args) -> int:
                "angle_step_deg": cfg.actuator.angle_step_deg}
     if eps:
         last = eps[-min(10, len(eps)):]
-        summary.update({
-            "last10_swing_reward": sum(e["swing_reward"] for e in last) / len(last),
-            "last10_hold_reward": sum(e["hold_reward"] for e in last) / len(last),
-            "last10_mean_energy": sum(e["mean_energy"] for e in last) / len(last),
-            "last10_hold_energy": sum(e["hold_energy"] for e in last) / len(last)})
+
+        def mean(key):
+            vals = [e[key] for e in last if e[key] is not None]
+            return sum(vals) / len(vals) if vals else None
+
+        summary.update({"last10_swing_reward": mean("swing_reward"), "last10_hold_reward": mean("hold_reward"),
+                        "last10_mean_energy": mean("mean_energy"), "last10_hold_energy": mean("hold_energy")})
     if args.json:
         print(json.dumps({**summary, "episodes": eps}, indent=2))
     elif eps:
-        print(f"last {len(last)} episodes: swing-up {summary['last10_swing_reward']:.3f}, hold "
-              f"{summary['last10_hold_reward']:.3f}, mean H~ {summary['last10_mean_energy']:.2f} "
-              f"(hold {summary['last10_hold_energy']:.2f}; target {cfg.target_value:g})")
+        he = summary["last10_hold_energy"]
+        print(f"last {len(last)} episodes: swing-up {_num(summary['last10_swing_reward']).strip()}, hold "
+              f"{_num(summary['last10_hold_reward']).strip()}, mean H~ {summary['last10_mean_energy']:.2f} "
+              f"(hold {'—' if he is None else f'{he:.2f}'}; target {cfg.target_value:g})")
     else:
         print(f"nothing to do: {args.out} already holds {cfg.run.episodes} episodes")
+    return 0
+
+
+def _num(x) -> str:
+    """A reward for the progress line; None (an episode shorter than the swing-up phase) as a dash."""
+    return f"{x:8.3f}" if x is not None else "       —"
+
+
+@_guard
+def cmd_run(args) -> int:
+    from ..artifacts import load_model
+
+    if not (args.seconds > 0):
+        raise ConfigError(f"--seconds: must be > 0, got {args.seconds}")
+    if not Path(args.policy).is_file():
+        raise ConfigError(f"--policy: {args.policy} is not a file")
+    if Path(args.out).exists() and any(Path(args.out).iterdir()):
+        raise ConfigError(f"--out: {args.out} is not empty; choose a new folder")
+    rs, cfg, dev, rt = _setup(args, {"learner.epsilon": 0.0, "run.episode_seconds": float(args.seconds)})
+    try:
+        model, _, _ = load_model(args.policy, expect=cfg)
+        if not rt.general:
+            model.order = rt.new_model().order
+            model.border = int(np.argmax(model.order))
+        st = rt.run_policy(model)
+    finally:
+        dev.close()
+    summary = {"device": args.device, "out": str(args.out), "policy": str(args.policy), "seconds": args.seconds,
+               **{k: st[k] for k in ("mean_reward", "swing_reward", "hold_reward", "mean_energy", "hold_energy",
+                                     "grid_exits", "overruns")}, "target": cfg.target_value}
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"policy run, {args.seconds:g} s: mean reward {st['mean_reward']:.3f} (swing-up "
+              f"{_num(st['swing_reward']).strip()}, hold {_num(st['hold_reward']).strip()}), mean H~ {st['mean_energy']:.2f} "
+              f"(target {cfg.target_value:g}), grid exits {st['grid_exits']}")
     return 0
 
 

@@ -663,6 +663,45 @@ class RigRuntime:
                 self.log.close()
         return results
 
+    def run_policy(self, model: TabularModel, on_episode=None) -> dict:
+        """Run a learned policy with no exploration and no learning: bring-up, brake, one
+        episode of ``run.episode_seconds`` (the config's epsilon must be 0), brake; every
+        step is logged as in :meth:`learn`, and the same safe stop applies."""
+        if self.out is None:
+            raise ValueError("run_policy needs an output folder")
+        if self.cfg.learner.epsilon != 0.0:
+            raise ConfigError("learner.epsilon: a policy run explores nothing; must be 0")
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.log = StepLog(self.out / LOG_NAME, self.rs.runtime.fsync_every_episode)
+        old = self._signals()
+        try:
+            self.servo.neutral()
+            self._write(self.header("run"))
+            self.bring_up()
+            self.brake()
+            rng = np.random.default_rng([self.seed, 1])
+            st = (self.episode_general if self.general else self.episode)(1, model, rng)
+            st.pop("log")
+            st.pop("transitions", None)
+            st["brake_seconds"] = self.brake()["seconds"]
+            self._write({"type": "episode", **{k: (_r(v, 6) if isinstance(v, float) else v) for k, v in st.items()}})
+            self._write({"type": "done", "episodes": 1})
+            if on_episode:
+                on_episode(st)
+            return st
+        except (Interrupted, OverrunError, RigStop, *DEVICE_ERRORS) as e:
+            reason = f"interrupted by {e}" if isinstance(e, Interrupted) else str(e)
+            self.safe_stop(reason)
+            raise RigStop(reason) from None
+        except BaseException as e:
+            self.safe_stop(f"{type(e).__name__}: {e}")
+            raise
+        finally:
+            for sig, h in old.items():
+                signal.signal(sig, h)
+            if self.log is not None:
+                self.log.close()
+
     def safe_stop(self, reason: str):
         """Servo to neutral (if it still answers), a stop line, the log synced."""
         ok = True

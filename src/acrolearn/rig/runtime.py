@@ -33,6 +33,7 @@ and synced, :class:`RigStop` raised.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -591,13 +592,9 @@ class RigRuntime:
         """Run (or resume) the learning: episodes until ``episodes`` (default run.episodes) are done."""
         if self.out is None:
             raise ValueError("learn needs an output folder")
-        self.out.mkdir(parents=True, exist_ok=True)
         total = self.cfg.run.episodes if episodes is None else int(episodes)
-        self.log = StepLog(self.out / LOG_NAME, self.rs.runtime.fsync_every_episode)
-        old = self._signals()
         results = []
-        try:
-            self.servo.neutral()  # first thing at every start, before anything can fail
+        with self._session():
             model, done = self.load()
             self._write({**self.header("learn"), "resume_from_episode": done})
             if done >= total:
@@ -649,6 +646,18 @@ class RigRuntime:
                 if on_episode:
                     on_episode(st)
             self._write({"type": "done", "episodes": total})
+        return results
+
+    @contextlib.contextmanager
+    def _session(self):
+        """A learn or run session: the step log open, SIGINT/SIGTERM caught, the servo to
+        neutral first of all; any failure inside ends in the safe stop."""
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.log = StepLog(self.out / LOG_NAME, self.rs.runtime.fsync_every_episode)
+        old = self._signals()
+        try:
+            self.servo.neutral()  # first thing at every start, before anything can fail
+            yield
         except (Interrupted, OverrunError, RigStop, *DEVICE_ERRORS) as e:
             reason = f"interrupted by {e}" if isinstance(e, Interrupted) else str(e)
             self.safe_stop(reason)
@@ -661,7 +670,6 @@ class RigRuntime:
                 signal.signal(sig, h)
             if self.log is not None:
                 self.log.close()
-        return results
 
     def run_policy(self, model: TabularModel, on_episode=None) -> dict:
         """Run a learned policy with no exploration and no learning: bring-up, brake, one
@@ -671,11 +679,7 @@ class RigRuntime:
             raise ValueError("run_policy needs an output folder")
         if self.cfg.learner.epsilon != 0.0:
             raise ConfigError("learner.epsilon: a policy run explores nothing; must be 0")
-        self.out.mkdir(parents=True, exist_ok=True)
-        self.log = StepLog(self.out / LOG_NAME, self.rs.runtime.fsync_every_episode)
-        old = self._signals()
-        try:
-            self.servo.neutral()
+        with self._session():
             self._write(self.header("run"))
             self.bring_up()
             self.brake()
@@ -689,18 +693,6 @@ class RigRuntime:
             if on_episode:
                 on_episode(st)
             return st
-        except (Interrupted, OverrunError, RigStop, *DEVICE_ERRORS) as e:
-            reason = f"interrupted by {e}" if isinstance(e, Interrupted) else str(e)
-            self.safe_stop(reason)
-            raise RigStop(reason) from None
-        except BaseException as e:
-            self.safe_stop(f"{type(e).__name__}: {e}")
-            raise
-        finally:
-            for sig, h in old.items():
-                signal.signal(sig, h)
-            if self.log is not None:
-                self.log.close()
 
     def safe_stop(self, reason: str):
         """Servo to neutral (if it still answers), a stop line, the log synced."""

@@ -46,7 +46,7 @@ def one_episode(rt, k=1, seed=0):
     """bring-up, then episode k; returns (its result, its step records)."""
     rt.bring_up()
     rt.log = _Capture()
-    st = rt.episode_general(k, rt.new_model(), np.random.default_rng([seed, k]))
+    st = rt.episode(k, rt.new_model(), np.random.default_rng([seed, k]))
     return st, [r for r in rt.log.recs if r["type"] == "step"]
 
 

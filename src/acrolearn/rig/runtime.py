@@ -184,20 +184,15 @@ class RigRuntime:
             raise ConfigError(f"imu.sample_rate_hz: run.dt = {cfg.run.dt} s must be a whole number of IMU periods "
                               f"({rs.imu.period * 1e3:g} ms)")
         self.ticks_per_decision = int(round(n))
-        # the paper's learner keeps its own code path (bit-identical to the runtime before the
-        # general learner existed); any other [learner] setting takes the general path
+        # the general learner's encoded space (the paper's learner: the grid, band-ordered)
         self.general = not cfg.learner.is_paper_learner
         self.G = grid_array(cfg.grid)
         self.T = task_array(cfg)
         self.A = actuator_array(cfg.actuator, cfg.run.dt, cfg.run.substeps)
         self.codes = action_codes(cfg.actuator.actions)
         self.terminal = int(self.G[TERMINAL])
-        if self.general:
-            self.E = encoder_array(cfg)
-            self.n_states = n_states(cfg)
-        else:
-            self.E = None
-            self.n_states = cfg.grid.n_states
+        self.E = encoder_array(cfg)
+        self.n_states = n_states(cfg)
         self.model_terminal = self.n_states - 1  # the learner's terminal state (the grid's for the paper)
         self.loop = RateLoop(self.clock, rs.imu.period, rs.runtime.max_consecutive_overruns)
         self.est = AngleEstimator(rs.imu, rs.estimation)
@@ -356,81 +351,8 @@ class RigRuntime:
         return le.gamma ** le.hold_steps if self.general else le.gamma
 
     def episode(self, k: int, model: TabularModel, rng: np.random.Generator) -> dict:
-        """One episode of ``run.episode_seconds``: decisions every ``run.dt``, every step logged."""
-        cfg = self.cfg
-        n = cfg.run.steps_per_episode
-        dt = cfg.run.dt
-        eps = cfg.learner.epsilon
-        na = len(self.codes)
-        after = int(round(cfg.task.metric_after_s / dt))
-        log_s = np.zeros(n, dtype=np.int64)
-        log_a = np.zeros(n, dtype=np.int64)
-        log_s2 = np.zeros(n, dtype=np.int64)
-        log_r = np.zeros(n)
-        energies = np.zeros(n)
-        exits = 0
-        explored = 0
-        c = self.servo.setpoint if self.servo.setpoint is not None else self.servo.map.neutral
-        s = int(state_index(self.est.theta, self.est.theta_d, self.G))
-        self.episode_overruns = 0
-        self.loop.reset_stats()
-        if self.twin is not None:
-            self.twin.power_since()
-        t_wall = time.perf_counter()
-        for i in range(n):
-            c0 = time.perf_counter()
-            if rng.random() < eps:
-                a = int(rng.integers(na))
-                explored += 1
-            else:
-                a = int(model.policy[s])
-            c = float(apply_action(int(self.codes[a]), c, self.A))
-            c = self.servo.set_angle(c)
-            spent = time.perf_counter() - c0
-            late_max = 0.0
-            for _ in range(self.ticks_per_decision):
-                late_max = max(late_max, self.tick())
-                self.compute_tick.append(self._tick_compute)
-            c0 = time.perf_counter()
-            th, om = self.est.theta, self.est.theta_d
-            s2 = int(state_index(th, om, self.G))
-            e, r = energy_and_reward(om, math.cos(th), self.T)
-            if s2 == self.terminal:
-                r = float(self.T[PENALTY])
-                exits += 1
-            self.compute_decision.append(spent + time.perf_counter() - c0)
-            log_s[i], log_a[i], log_s2[i], log_r[i] = s, a, s2, r
-            energies[i] = e
-            rec = {"type": "step", "ep": k, "i": i, "t": _r((i + 1) * dt, 3), "theta": _r(th), "theta_d": _r(om),
-                   "s": s, "a": a, "u_cmd_deg": _r(math.degrees(c), 3), "s2": s2, "r": _r(r), "E": _r(e),
-                   "power_w": _r(self.twin.power_since(), 6) if self.twin is not None else None,
-                   "late_ms": _r(late_max * 1e3, 3), "overruns": self.loop.overruns}
-            if self.twin is not None:
-                tr = self.twin.truth()
-                rec["true_theta"] = _r(tr["theta"] % (2 * math.pi))
-                rec["true_theta_d"] = _r(tr["theta_d"])
-            self._write(rec)
-            frac = self.episode_overruns / max(1, (i + 1) * self.ticks_per_decision)
-            if i >= 10 and frac > self.rs.runtime.max_overrun_fraction:
-                raise OverrunError(f"{self.episode_overruns} of {(i + 1) * self.ticks_per_decision} ticks "
-                                   f"overran in episode {k}")
-            if s2 == self.terminal:
-                self.brake()  # restart at rest; the next logged state is the terminal's successor
-                c = self.servo.setpoint
-                s = int(state_index(self.est.theta, self.est.theta_d, self.G))
-            else:
-                s = s2
-        swing = log_r[:after] if after > 0 else log_r
-        hold = log_r[after:]
-        return {"log": (log_s, log_a, log_s2, log_r), "n": n, "episode": k,
-                "mean_reward": float(log_r.mean()), "swing_reward": float(swing.mean()) if swing.size else None,
-                "hold_reward": float(hold.mean()) if hold.size else None,
-                "mean_energy": float(energies.mean()), "hold_energy": float(energies[after:].mean()) if n > after else None,
-                "grid_exits": exits, "explored": explored, "overruns": self.episode_overruns,
-                "wall_s": time.perf_counter() - t_wall, **self.loop.jitter()}
-
-    def episode_general(self, k: int, model: TabularModel, rng: np.random.Generator) -> dict:
-        """One episode of the general learner (docs/general-learner.md) on the rig.
+        """One episode of ``run.episode_seconds``, every step logged: the paper's learner, or the
+        general learner (docs/general-learner.md), whose special case it is.
 
         The state is :func:`acrolearn.encoder.encode` of the (theta, theta_d) cell, the elbow
         cell of the *commanded* setpoint (the rig measures no elbow angle; the servo is
@@ -439,9 +361,12 @@ class RigRuntime:
         for ``learner.hold_steps`` control steps and is one transition, its reward the
         gamma-discounted sum of its steps' rewards; a grid exit and the episode's last step
         end it early.  Exploration: with probability ``learner.epsilon_at(k - 1)`` (episode
-        k = 1 is the engine's episode 0) a decision is random, and with ``explore_decisions``
-        Z > 1 that action is kept for 1 ... Z decisions, the duration drawn from the rest of
-        the same uniform (as ``engine.run_steps`` does).  One uniform per decision.
+        k = 1 is the engine's episode 0) a decision is random (one uniform per decision, then
+        the action uniformly among the actions), and with ``explore_decisions`` Z > 1 that
+        action is kept for 1 ... Z decisions (one more draw).  For the paper's learner (one
+        elbow cell, no memory, k = 1, constant epsilon, Z = 1) the state is the grid cell and
+        the random stream, the log and the model are those of the runtime before the general
+        learner existed.
         """
         cfg = self.cfg
         le = cfg.learner
@@ -488,10 +413,9 @@ class RigRuntime:
                     repeats += 1
                     kind = "repeat"
                 elif x < eps:
-                    y = x / eps * na
-                    a = min(int(y), na - 1)
-                    if zmax > 1:  # its duration from the rest of the same draw: 0 ... zmax-1 repeats
-                        rep = min(int((y - a) * zmax), zmax - 1)
+                    a = int(rng.integers(na))
+                    if zmax > 1:  # its duration: 0 ... zmax-1 repeats
+                        rep = int(rng.integers(zmax))
                     explored += 1
                     kind = "explore"
                 else:
@@ -531,8 +455,9 @@ class RigRuntime:
             rec = {"type": "step", "ep": k, "i": i, "t": _r((i + 1) * dt, 3), "theta": _r(th), "theta_d": _r(om),
                    "s": s, "a": a, "u_cmd_deg": _r(math.degrees(c), 3), "s2": s2, "r": _r(r), "E": _r(e),
                    "power_w": _r(self.twin.power_since(), 6) if self.twin is not None else None,
-                   "late_ms": _r(late_max * 1e3, 3), "overruns": self.loop.overruns,
-                   "g": g, "m": m, "decision": kind}
+                   "late_ms": _r(late_max * 1e3, 3), "overruns": self.loop.overruns}
+            if self.general:
+                rec.update(g=g, m=m, decision=kind)
             if self.twin is not None:
                 tr = self.twin.truth()
                 rec["true_theta"] = _r(tr["theta"] % (2 * math.pi))
@@ -606,7 +531,7 @@ class RigRuntime:
             self.brake()
             for k in range(done + 1, total + 1):
                 rng = np.random.default_rng([self.seed, k])
-                st = (self.episode_general if self.general else self.episode)(k, model, rng)
+                st = self.episode(k, model, rng)
                 log_s, log_a, log_s2, log_r = st.pop("log")
                 n_tr = st.pop("transitions", st["n"])
                 restart = self.cfg.task.terminal_model == "restart"
@@ -684,7 +609,7 @@ class RigRuntime:
             self.bring_up()
             self.brake()
             rng = np.random.default_rng([self.seed, 1])
-            st = (self.episode_general if self.general else self.episode)(1, model, rng)
+            st = self.episode(1, model, rng)
             st.pop("log")
             st.pop("transitions", None)
             st["brake_seconds"] = self.brake()["seconds"]

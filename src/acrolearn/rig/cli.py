@@ -239,8 +239,6 @@ def _num(x) -> str:
 
 @_guard
 def cmd_run(args) -> int:
-    from ..artifacts import load_model
-
     if not (args.seconds > 0):
         raise ConfigError(f"--seconds: must be > 0, got {args.seconds}")
     if not Path(args.policy).is_file():
@@ -249,10 +247,7 @@ def cmd_run(args) -> int:
         raise ConfigError(f"--out: {args.out} is not empty; choose a new folder")
     rs, cfg, dev, rt = _setup(args, {"learner.epsilon": 0.0, "run.episode_seconds": float(args.seconds)})
     try:
-        model, _, _ = load_model(args.policy, expect=cfg)
-        if not rt.general:
-            model.order = rt.new_model().order
-            model.border = int(np.argmax(model.order))
+        model, _ = rt.load_model(args.policy)
         st = rt.run_policy(model)
     finally:
         dev.close()

@@ -499,9 +499,14 @@ class RigRuntime:
         p = self.out / MODEL_NAME if self.out is not None else None
         if p is None or not p.exists():
             return self.new_model(), 0
+        return self.load_model(p)
+
+    def load_model(self, path) -> tuple[TabularModel, int]:
+        """A model file that must fit this runtime's config (grid, actions, encoder), ready for
+        policy iteration; and the episodes it was learned in (0 when it does not say)."""
         from ..artifacts import load_model
 
-        model, _, meta = load_model(p, expect=self.cfg)
+        model, _, meta = load_model(path, expect=self.cfg)
         if not self.general:
             g = self.cfg.grid
             model.order = solver_order(g.n_theta, g.n_thetad)

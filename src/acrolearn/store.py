@@ -11,7 +11,9 @@ Tables (plain SQL answers questions such as "final LC30 per configuration")::
                      kernel_seconds, merge_seconds, pi_seconds, steps_per_second, backend, ...)
     episodes        (config_id, run, episode, mean_reward, lc30, mean_energy, grid_exits, ...)
     trajectories    (config_id, run, episode, sample, t, theta, theta_d, u, energy, reward)
-    value_functions (config_id, run, state, i_theta, i_thetad, v, policy)
+    value_functions (config_id, run, state, i_theta, i_thetad, i_elbow, i_memory, terminal, v, policy)
+                    the encoded state (encoder.py) and its decoded parts: the grid cell
+                    (i_theta, i_thetad), the elbow cell and the elbow memory; NULL at the terminal state
     experiments     (experiment, config_id, run, episode, swingup_reward, hold_reward, mean_energy,
                      hold_energy, ...)   the experimental study on the twin, one row per run and episode
 
@@ -20,6 +22,13 @@ and the number of runs excluded), so the ICO shared by four studies runs once, a
 changed parameter is a new configuration, never mixed with old results.  Each finished
 run is written in one transaction (its ``runs`` row together with all its episodes,
 trajectories and values), so a runner killed at any moment leaves only whole runs behind.
+A new database that has nothing written to it when it is closed (the command was refused
+or failed first) is removed again, with its WAL.
+
+Schema versions: 1 recorded the grid's states in ``configurations.n_states`` and decoded
+``value_functions.state`` as a grid index, which is wrong for the general learner; 2 records
+the encoder's states and decodes them.  A version-1 database is migrated when it is opened
+(one transaction); a newer one is refused.
 
 Timing columns (their values differ between two identical runs): ``runs.wall_seconds``,
 ``kernel_seconds``, ``merge_seconds``, ``pi_seconds``, ``steps_per_second``,
@@ -30,6 +39,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +50,7 @@ from .engine import EPISODE_COLUMNS, REC_FIELDS, RunResult
 from .provenance import provenance
 
 FORMAT = "acrolearn-results"
-SCHEMA_VERSION = "1"
+SCHEMA_VERSION = "2"
 TIMING_COLUMNS = {
     "runs": ("wall_seconds", "kernel_seconds", "merge_seconds", "pi_seconds", "steps_per_second",
              "finished_at", "backend"),
@@ -93,7 +103,7 @@ _SCHEMA = [
     + ", ".join(f"{c} DOUBLE" for c in REC_FIELDS) + ")",
     """CREATE TABLE IF NOT EXISTS value_functions (
         config_id VARCHAR, run INTEGER, state INTEGER, i_theta INTEGER, i_thetad INTEGER,
-        v DOUBLE, policy INTEGER)""",
+        i_elbow INTEGER, i_memory INTEGER, terminal BOOLEAN, v DOUBLE, policy INTEGER)""",
     """CREATE TABLE IF NOT EXISTS comparisons (
         actuator VARCHAR, controller VARCHAR, level DOUBLE, h0_over_alpha DOUBLE, start_seed INTEGER,
         policy_run INTEGER, rms DOUBLE, max_dev DOUBLE, mean_h_over_alpha DOUBLE, settling_s DOUBLE,
@@ -162,13 +172,20 @@ class _Shield:
 
 
 def _shielded(fn):
+    """A Store method behind the Ctrl-C shield, whose DuckDB errors (a read that finds a corrupt
+    block, a lost lock) surface as StoreInputError or StoreRuntimeError naming the file."""
     import functools
 
     @functools.wraps(fn)
-    def wrapper(*args, **kwargs):
+    def wrapper(self, *args, **kwargs):
         _Shield.enter()
         try:
-            out = fn(*args, **kwargs)
+            out = fn(self, *args, **kwargs)
+        except Exception as e:
+            duckdb = sys.modules.get("duckdb")
+            if duckdb is not None and isinstance(e, duckdb.Error):
+                raise _classify(e, self.path) from None
+            raise
         finally:
             _Shield.exit()
         return out
@@ -199,18 +216,123 @@ def config_id(cfg: Config) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def _classify(e: Exception, path: Path) -> Exception:
-    msg = str(e)
-    if type(e).__name__ == "InterruptException" or msg.startswith("Query interrupted"):
+def _first_line(e: BaseException) -> str:
+    msg = str(e).strip()
+    return msg.splitlines()[0] if msg else type(e).__name__
+
+
+def _classify(e: BaseException, path: Path) -> BaseException:
+    """The store's error for a DuckDB (or OS) error ``e`` on the database ``path``.
+
+    Classified by DuckDB's exception classes, never by loose words of the message.  DuckDB
+    raises one class, ``IOException``, for a file that is not a database, a truncated file,
+    a lock held by another process and a failed read or write; within that class alone the
+    message is refined by exact phrases of DuckDB's own messages (``Conflicting lock is
+    held``, ``not a valid DuckDB database file``, ``Could not read enough bytes``).  A block
+    whose checksum does not match is a plain ``duckdb.Error`` ("Corrupt database file").
+    Anything not recognised is a run-time fault (exit 1), with DuckDB's first line.
+    """
+    import duckdb
+
+    if isinstance(e, (StoreInputError, StoreRuntimeError, KeyboardInterrupt)):
+        return e
+    line = _first_line(e)
+    if isinstance(e, duckdb.InterruptException):
         return KeyboardInterrupt()  # Ctrl-C inside a query: DuckDB rolled the transaction back
-    low = msg.lower()
-    if "lock" in low:
-        return StoreRuntimeError(f"database {path} is locked by another process (one writer at a time)")
-    if "not a valid duckdb database" in low or "not a duckdb" in low or "incompatible" in low:
-        return StoreInputError(f"--db: {path} is not a DuckDB database")
-    if "no space" in low or "file too large" in low or "disk" in low:
-        return StoreRuntimeError(f"database {path}: write failed, disk full ({msg.splitlines()[0]})")
-    return StoreRuntimeError(f"database {path}: {msg.splitlines()[0] if msg else type(e).__name__}")
+    if isinstance(e, duckdb.IOException):
+        if "Conflicting lock is held" in line:
+            return StoreRuntimeError(f"database {path} is locked by another process (one writer at a time)")
+        if "not a valid DuckDB database file" in line:
+            what = "an empty file" if path.is_file() and path.stat().st_size == 0 else "not a DuckDB database"
+            return StoreInputError(f"--db: {path} is {what}; give an acrolearn results database or a new file name")
+        if "Could not read enough bytes" in line:
+            return StoreInputError(f"--db: {path} is truncated (shorter than the database it holds); "
+                                   "restore it from a copy or give a new file name")
+        if "with version number" in line:  # written by another DuckDB storage version
+            return StoreInputError(f"--db: {path} was written by an incompatible DuckDB version ({line})")
+        if "No space left" in line or "File too large" in line or "Disk quota" in line:
+            return StoreRuntimeError(f"database {path}: write failed, disk full or file-size limit ({line})")
+        return StoreRuntimeError(f"database {path}: I/O error ({line})")
+    if isinstance(e, duckdb.TransactionException) and ("No space left" in line or "File too large" in line):
+        return StoreRuntimeError(f"database {path}: write failed, disk full or file-size limit ({line})")
+    if isinstance(e, (duckdb.SerializationException, duckdb.CatalogException, duckdb.BinderException,
+                      duckdb.ConversionException)):
+        # the file's contents do not read as the tables acrolearn wrote
+        return StoreInputError(f"--db: {path} is damaged or not a complete acrolearn database ({line})")
+    if type(e) is duckdb.Error and line.startswith("Corrupt database file"):
+        return StoreInputError(f"--db: {path} is corrupt ({line}); restore it from a copy")
+    if isinstance(e, duckdb.OutOfMemoryException):
+        return StoreRuntimeError(f"database {path}: out of memory ({line})")
+    if isinstance(e, OSError):
+        return StoreRuntimeError(f"database {path}: {e.strerror or line}")
+    return StoreRuntimeError(f"database {path}: {line}")
+
+
+def _decoded_states(cfg: Config, ns: int) -> dict[str, np.ndarray]:
+    """The encoded states 0 .. ns-1 of ``cfg`` (encoder.py) and their decoded parts, masked at
+    the terminal state: s = (g * N + i_elbow) * D + i_memory and g = i_theta * n_thetad + i_thetad."""
+    from .encoder import E_D, E_N, E_TERM, encoder_array
+
+    enc = encoder_array(cfg)
+    n, d, term = int(enc[E_N]), int(enc[E_D]), int(enc[E_TERM])
+    if ns != term + 1:
+        raise ValueError(f"value function of {ns} states for a model of {term + 1}")
+    s = np.arange(ns, dtype=np.int64)
+    g = s // (n * d)
+    nv = cfg.grid.n_thetad
+    return {"state": s.astype(np.int32), "i_theta": g // nv, "i_thetad": g % nv, "i_elbow": (s // d) % n,
+            "i_memory": s % d, "terminal": s == term}
+
+
+def _encoding(cfg: Config) -> tuple[int, int, int, int]:
+    """(n_thetad, elbow cells N, memory values D, terminal state) of a configuration's encoder."""
+    from .encoder import E_D, E_N, E_TERM, encoder_array
+
+    enc = encoder_array(cfg)
+    return cfg.grid.n_thetad, int(enc[E_N]), int(enc[E_D]), int(enc[E_TERM])
+
+
+def _migrate_1(con) -> None:
+    """Schema 1 -> 2 (inside the caller's transaction): the encoder's state count in
+    ``configurations.n_states`` and the decoded parts of ``value_functions.state``.
+
+    Version 1 stored the state index and the value correctly but decoded the state as a grid
+    index (wrong for the general learner) and counted the grid's states.  Both are recomputed
+    from each configuration's ``config_toml``; a configuration that no longer parses keeps its
+    n_states and gets NULL decoded columns (unknown) rather than wrong ones.
+    """
+    from .encoder import n_states
+
+    for col, typ in (("i_elbow", "INTEGER"), ("i_memory", "INTEGER"), ("terminal", "BOOLEAN")):
+        con.execute(f"ALTER TABLE value_functions ADD COLUMN {col} {typ}")
+    enc = []
+    for cid, text in con.execute("SELECT config_id, config_toml FROM configurations").fetchall():
+        try:
+            cfg = Config.from_toml(text)
+            enc.append((cid, n_states(cfg), *_encoding(cfg)))
+        except Exception:  # noqa: BLE001 - an unreadable old config: its rows are marked unknown
+            continue
+    con.execute("CREATE TEMP TABLE _enc (config_id VARCHAR, ns INTEGER, nv INTEGER, n INTEGER, d INTEGER, "
+                "term INTEGER)")
+    if enc:
+        con.executemany("INSERT INTO _enc VALUES (?, ?, ?, ?, ?, ?)", enc)
+    con.execute("UPDATE configurations SET n_states = e.ns FROM _enc e WHERE configurations.config_id = e.config_id")
+    con.execute("UPDATE value_functions SET i_theta = NULL, i_thetad = NULL")
+    con.execute(
+        """UPDATE value_functions SET
+             terminal = value_functions.state = e.term,
+             i_theta = CASE WHEN value_functions.state = e.term THEN NULL
+                            ELSE value_functions.state // (e.n * e.d) // e.nv END,
+             i_thetad = CASE WHEN value_functions.state = e.term THEN NULL
+                             ELSE (value_functions.state // (e.n * e.d)) % e.nv END,
+             i_elbow = CASE WHEN value_functions.state = e.term THEN NULL
+                            ELSE (value_functions.state // e.d) % e.n END,
+             i_memory = CASE WHEN value_functions.state = e.term THEN NULL ELSE value_functions.state % e.d END
+           FROM _enc e WHERE value_functions.config_id = e.config_id""")
+    con.execute("DROP TABLE _enc")
+
+
+_MIGRATIONS = {"1": _migrate_1}  # from version key to key + 1, applied in turn
 
 
 class Store:
@@ -224,36 +346,84 @@ class Store:
         import duckdb
 
         self.path = Path(path)
-        if read_only or not create:
-            if not self.path.exists():
-                raise StoreInputError(f"--db: {self.path} does not exist")
-        if self.path.exists() and self.path.is_dir():
+        self.read_only = read_only
+        self.schema_version = SCHEMA_VERSION  # of the open file (an older one only if it could not be migrated)
+        self.con = None
+        self._new = False  # this Store created the file: removed again when closed with nothing written
+        self._wrote = False
+        self._tx = False
+        self._made: list[Path] = []  # what this Store created beside the file: folders, WAL, temp folder
+        if self.path.is_dir():
             raise StoreInputError(f"--db: {self.path} is a directory, expected a database file")
-        existed = self.path.exists() and self.path.stat().st_size > 0
-        if not read_only:
+        exists = self.path.exists() or self.path.is_symlink()
+        if (read_only or not create) and not exists:
+            raise StoreInputError(f"--db: {self.path} does not exist")
+        if not exists:
+            self._new = True
+            self._made = [q for q in (self._wal(), self.path.with_name(self.path.name + ".tmp")) if not q.exists()]
+            self._make_parents()
+        try:
             try:
-                self.path.parent.mkdir(parents=True, exist_ok=True)
-            except OSError as e:
-                raise StoreInputError(f"--db: cannot create {self.path.parent} ({e.strerror or e})") from None
-        try:
-            self.con = duckdb.connect(str(self.path), read_only=read_only)
-        except duckdb.Error as e:
-            raise _classify(e, self.path) from None
-        try:
-            if existed:
-                self._check_format()
+                self.con = duckdb.connect(str(self.path), read_only=read_only)
+            except duckdb.Error as e:
+                raise _classify(e, self.path) from None
+            version = self._check_format() if exists else None
+            if version not in (None, SCHEMA_VERSION):
+                if read_only:
+                    self._migrate_read_only(version)
+                else:
+                    self._migrate(self.con, version)
             if not read_only:
                 self._create()
-        except Exception:
-            self.con.close()
+        except BaseException as e:
+            self.close()
+            if isinstance(e, duckdb.Error):
+                raise _classify(e, self.path) from None
             raise
+
+    def _wal(self) -> Path:
+        return self.path.with_name(self.path.name + ".wal")
+
+    def _make_parents(self):
+        missing = [q for q in self.path.parents if not q.exists()]
+        for q in reversed(missing):
+            try:
+                q.mkdir()
+            except FileExistsError:
+                continue
+            except OSError as e:
+                self._remove_new()
+                if isinstance(e, NotADirectoryError):
+                    raise StoreInputError(f"--db: cannot create {self.path.parent}: a part of it is a file, "
+                                          "not a folder") from None
+                raise StoreRuntimeError(f"database {self.path}: cannot create {q} ({e.strerror or e})") from None
+            self._made.append(q)
 
     # ---- lifecycle -------------------------------------------------------------------
     def close(self):
-        try:
-            self.con.close()
-        except Exception:  # pragma: no cover
-            pass
+        """Close the database; a file this Store created is removed again if nothing was written to it
+        (a refused or failed command leaves no empty or half-made database behind)."""
+        con, self.con = self.con, None
+        if con is not None:
+            try:
+                con.close()
+            except Exception:  # pragma: no cover
+                pass
+        if self._new and not self._wrote:
+            self._remove_new()
+
+    def _remove_new(self):
+        """Remove the file this Store created, its WAL and temp folder and the folders made for it."""
+        if self._new:
+            for q in (self.path, *self._made):
+                try:
+                    if q.is_dir() and not q.is_symlink():
+                        q.rmdir()  # only when empty: a folder someone filled meanwhile stays
+                    elif q.exists() or q.is_symlink():
+                        q.unlink()
+                except OSError:
+                    pass
+        self._new = False
 
     def __enter__(self):
         return self
@@ -261,19 +431,68 @@ class Store:
     def __exit__(self, *exc):
         self.close()
 
-    def _check_format(self):
+    def _check_format(self) -> str | None:
+        """The schema version of an existing file (None for a DuckDB file with no tables yet)."""
         tables = {r[0] for r in self.con.execute("SELECT table_name FROM information_schema.tables").fetchall()}
         if "meta" not in tables:
             if tables:
                 raise StoreInputError(f"--db: {self.path} is a DuckDB database but not an acrolearn database "
                                       f"(it has tables {', '.join(sorted(tables)[:5])})")
-            return
+            return None
         rows = dict(self.con.execute("SELECT key, value FROM meta").fetchall())
         if rows.get("format") != FORMAT:
             raise StoreInputError(f"--db: {self.path} is not an acrolearn database (format {rows.get('format')!r})")
-        if rows.get("schema_version") != SCHEMA_VERSION:
-            raise StoreInputError(f"--db: {self.path} has schema version {rows.get('schema_version')!r}; "
-                                  f"this acrolearn reads version {SCHEMA_VERSION}")
+        v = rows.get("schema_version")
+        if v == SCHEMA_VERSION or v in _MIGRATIONS:
+            return v
+        if isinstance(v, str) and v.isdigit() and int(v) > int(SCHEMA_VERSION):
+            raise StoreInputError(f"--db: {self.path} has schema version {v}, written by a newer acrolearn; "
+                                  f"this acrolearn reads versions 1 to {SCHEMA_VERSION} (upgrade acrolearn)")
+        raise StoreInputError(f"--db: {self.path} has an unknown schema version {v!r}; "
+                              f"this acrolearn reads versions 1 to {SCHEMA_VERSION}")
+
+    def _migrate(self, con, version: str):
+        """Bring a database of an older schema version to this one, in one transaction."""
+        prov = provenance()
+        try:
+            con.execute("BEGIN TRANSACTION")
+            v = version
+            while v != SCHEMA_VERSION:
+                _MIGRATIONS[v](con)
+                v = str(int(v) + 1)
+            con.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", [SCHEMA_VERSION])
+            con.execute("INSERT OR REPLACE INTO meta VALUES ('migrated_by', ?)",
+                        [f"acrolearn {prov['acrolearn_version']} ({prov['git_commit']}) from schema version {version}"])
+            con.execute("COMMIT")
+        except BaseException as e:
+            try:
+                con.execute("ROLLBACK")
+            except Exception:
+                pass
+            raise _classify(e, self.path) if isinstance(e, Exception) else e from None
+        self.schema_version = SCHEMA_VERSION
+
+    def _migrate_read_only(self, version: str):
+        """A reader of an older database migrates it when it can write it; otherwise (shared with other
+        readers, a read-only file) it reads it as it is, in its own version."""
+        import duckdb
+
+        self.con.close()
+        self.con = None
+        try:
+            con = duckdb.connect(str(self.path))
+        except duckdb.Error:
+            con = None
+        if con is not None:
+            try:
+                self._migrate(con, version)
+            except StoreRuntimeError:
+                pass  # e.g. no space left to migrate: read the old version
+            finally:
+                con.close()
+        self.con = duckdb.connect(str(self.path), read_only=True)
+        if self.schema_version != SCHEMA_VERSION:
+            self.schema_version = version
 
     def _create(self):
         try:
@@ -289,15 +508,21 @@ class Store:
             self._rollback()
             raise _classify(e, self.path) from None
 
-    def _rollback(self):
-        try:
-            self.con.execute("ROLLBACK")
-        except Exception:
-            pass
+    def _begin(self):
+        self.con.execute("BEGIN TRANSACTION")
+        self._tx = True
+
+    def _commit(self):
+        self.con.execute("COMMIT")
+        self._tx = False
+        self._wrote = True
 
     # ---- writing ---------------------------------------------------------------------
     def register_config(self, cfg: Config) -> str:
-        """Insert ``cfg`` (if new) and return its config_id."""
+        """Insert ``cfg`` (if new) and return its config_id; ``n_states`` counts the encoder's states
+        (the grid's for the paper learner), the terminal state included."""
+        from .encoder import n_states
+
         cid = config_id(cfg)
         prov = provenance()
         try:
@@ -305,11 +530,13 @@ class Store:
                 "INSERT OR IGNORE INTO configurations (config_id, name, description, config_toml, actuator_model, "
                 "n_states, n_actions, episodes, steps_per_episode, acrolearn_version, git_commit) "
                 "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                [cid, cfg.name, cfg.description, cfg.to_toml(), cfg.actuator.model, cfg.grid.n_states,
+                [cid, cfg.name, cfg.description, cfg.to_toml(), cfg.actuator.model, n_states(cfg),
                  len(cfg.actuator.actions), cfg.run.episodes, cfg.run.steps_per_episode,
                  prov["acrolearn_version"], prov["git_commit"]])
         except Exception as e:
             raise _classify(e, self.path) from None
+        if not self._tx:
+            self._wrote = True
         return cid
 
     def register_study(self, study: str, actuator: str, title: str, runs: int,
@@ -321,7 +548,7 @@ class Store:
         """
         prov = provenance()
         try:
-            self.con.execute("BEGIN TRANSACTION")
+            self._begin()
             cids = [self.register_config(cfg) for _, cfg in members]
             self.con.execute("DELETE FROM studies WHERE study = ? AND actuator = ?", [study, actuator])
             self.con.execute("INSERT INTO studies (study, actuator, title, runs_planned, acrolearn_version, git_commit) "
@@ -330,7 +557,7 @@ class Store:
             self.con.execute("DELETE FROM study_configs WHERE study = ? AND actuator = ?", [study, actuator])
             for pos, ((label, _), cid) in enumerate(zip(members, cids)):
                 self.con.execute("INSERT INTO study_configs VALUES (?, ?, ?, ?, ?)", [study, actuator, label, cid, pos])
-            self.con.execute("COMMIT")
+            self._commit()
         except Exception as e:
             self._rollback()
             raise _classify(e, self.path) from None
@@ -369,13 +596,13 @@ class Store:
         v = np.asarray(result.model.v, dtype=np.float64)
         pol = np.asarray(result.model.policy, dtype=np.int32)
         ns = v.size
-        nv = cfg.grid.n_thetad
-        states = np.arange(ns, dtype=np.int32)
-        term = states == ns - 1
+        dec = _decoded_states(cfg, ns)
+        term = dec["terminal"]
         values = pa.table({"config_id": pa.array([cid] * ns), "run": np.full(ns, result.run, dtype=np.int32),
-                           "state": states, "i_theta": pa.array(np.where(term, -1, states // nv), mask=term),
-                           "i_thetad": pa.array(np.where(term, -1, states % nv), mask=term), "v": v,
-                           "policy": pol})
+                           "state": dec["state"],
+                           **{k: pa.array(np.where(term, -1, dec[k]).astype(np.int32), mask=term)
+                              for k in ("i_theta", "i_thetad", "i_elbow", "i_memory")},
+                           "terminal": term, "v": v, "policy": pol})
         prov = provenance()
         busy = result.wall_seconds
         row = [cid, result.run, result.seed, "done", result.steps, n, final_lc30(lc) if n else None,
@@ -384,12 +611,12 @@ class Store:
                prov["git_commit"]]
         con = self.con
         try:
-            con.execute("BEGIN TRANSACTION")
+            self._begin()
             self.register_config(cfg)
             exists = _one(con.execute("SELECT count(*) FROM runs WHERE config_id = ? AND run = ?",
                                       [cid, result.run]))[0]
             if exists and not replace:
-                con.execute("ROLLBACK")
+                self._rollback()
                 return cid
             if exists:
                 for t in ("runs", "episodes", "trajectories", "value_functions"):
@@ -407,7 +634,7 @@ class Store:
             con.execute("INSERT INTO runs (config_id, run, seed, status, steps, episodes, final_lc30, first_lc, "
                         "wall_seconds, kernel_seconds, merge_seconds, pi_seconds, steps_per_second, backend, "
                         "acrolearn_version, git_commit) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)", row)
-            con.execute("COMMIT")
+            self._commit()
         except Exception as e:
             self._rollback()
             raise _classify(e, self.path) from None
@@ -437,7 +664,7 @@ class Store:
                                       ("t", "theta", "theta_d", "u", "energy", "command", "torque", "power")}}))
         con = self.con
         try:
-            con.execute("BEGIN TRANSACTION")
+            self._begin()
             con.execute("DELETE FROM comparisons WHERE actuator = ?", [act])
             con.execute("DELETE FROM comparison_trajectories WHERE actuator = ?", [act])
             con.register("_cmp", table)
@@ -447,7 +674,7 @@ class Store:
                 con.register("_ctr", pa.concat_tables(parts))
                 con.execute("INSERT INTO comparison_trajectories BY NAME SELECT * FROM _ctr")
                 con.unregister("_ctr")
-            con.execute("COMMIT")
+            self._commit()
         except Exception as e:
             self._rollback()
             raise _classify(e, self.path) from None
@@ -457,7 +684,7 @@ class Store:
         prov = provenance()
         rows = result["rows"]
         try:
-            self.con.execute("BEGIN TRANSACTION")
+            self._begin()
             for label in {r["controller"] for r in rows}:
                 self.con.execute("DELETE FROM robustness WHERE controller = ?", [label])
             self.con.executemany(
@@ -466,7 +693,7 @@ class Store:
                 [[r["controller"], r["perturbation"], r["level"], r["level_name"], r["seed"], r["score"], r["rms"],
                   r["grid_exits"], r["seconds"], r["last_seconds"], prov["acrolearn_version"], prov["git_commit"]]
                  for r in rows])
-            self.con.execute("COMMIT")
+            self._commit()
         except Exception as e:
             self._rollback()
             raise _classify(e, self.path) from None
@@ -482,7 +709,7 @@ class Store:
                 "pi_seconds", "brake_seconds")
         names = {r["experiment"] for r in rows}
         try:
-            self.con.execute("BEGIN TRANSACTION")
+            self._begin()
             self.register_config(cfg)
             for n in names:
                 self.con.execute("DELETE FROM experiments WHERE experiment = ? AND config_id = ?", [n, cid])
@@ -491,7 +718,7 @@ class Store:
                 f"VALUES ({', '.join('?' * (len(cols) + 2))})",
                 [[cid if c == "config_id" else r.get(c) for c in cols] + [prov["acrolearn_version"], prov["git_commit"]]
                  for r in rows])
-            self.con.execute("COMMIT")
+            self._commit()
         except Exception as e:
             self._rollback()
             raise _classify(e, self.path) from None
@@ -643,17 +870,17 @@ class Store:
         return paths
 
     def table_rows(self, table: str, drop_timing: bool = True) -> list[tuple]:
-        """All rows of a table, sorted, without timing columns (to compare two databases)."""
+        """All rows of a table, sorted, without timing columns (to compare two databases); the columns
+        in the order of their names (a migrated table has its added columns last)."""
         if table not in TABLES:
             raise ValueError(table)
-        cols = [r[0] for r in self.con.execute(
-            "SELECT column_name FROM information_schema.columns WHERE table_name = ? ORDER BY ordinal_position",
-            [table]).fetchall()]
+        cols = sorted(r[0] for r in self.con.execute(
+            "SELECT column_name FROM information_schema.columns WHERE table_name = ?", [table]).fetchall())
         if drop_timing:
             cols = [c for c in cols if c not in TIMING_COLUMNS.get(table, ())]
             if table == "meta":
-                return sorted(r for r in self.con.execute("SELECT key, value FROM meta WHERE key <> 'created_by'"
-                                                          ).fetchall())
+                return sorted(r for r in self.con.execute(
+                    "SELECT key, value FROM meta WHERE key NOT IN ('created_by', 'migrated_by')").fetchall())
         sel = ", ".join(cols)
         rows = self.con.execute(f"SELECT {sel} FROM {table} ORDER BY {sel}").fetchall()
         # NaN != NaN: compare them as a marker

@@ -1092,6 +1092,11 @@ def main(argv=None) -> int:
         return args.func(args)
     except KeyboardInterrupt:
         return _err("interrupted; every finished run is saved; run the same command to finish", 130)
+    except Exception as e:  # a database fault found mid-command (a corrupt block read late): one line
+        store = sys.modules.get("acrolearn.store")
+        if store is not None and isinstance(e, (store.StoreInputError, store.StoreRuntimeError)):
+            return _err(str(e), 2 if isinstance(e, store.StoreInputError) else 1)
+        raise
 
 
 def entry() -> None:

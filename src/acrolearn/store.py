@@ -256,7 +256,7 @@ def _classify(e: BaseException, path: Path) -> BaseException:
     if isinstance(e, duckdb.TransactionException) and ("No space left" in line or "File too large" in line):
         return StoreRuntimeError(f"database {path}: write failed, disk full or file-size limit ({line})")
     if isinstance(e, (duckdb.SerializationException, duckdb.CatalogException, duckdb.BinderException,
-                      duckdb.ConversionException)):
+                      duckdb.ConversionException, duckdb.InvalidInputException)):
         # the file's contents do not read as the tables acrolearn wrote
         return StoreInputError(f"--db: {path} is damaged or not a complete acrolearn database ({line})")
     if type(e) is duckdb.Error and line.startswith("Corrupt database file"):
@@ -352,7 +352,8 @@ class Store:
         self._new = False  # this Store created the file: removed again when closed with nothing written
         self._wrote = False
         self._tx = False
-        self._made: list[Path] = []  # what this Store created beside the file: folders, WAL, temp folder
+        self._beside: list[Path] = []  # what DuckDB may create beside a new file: its WAL and temp folder
+        self._folders: list[Path] = []  # the folders made for a new file
         if self.path.is_dir():
             raise StoreInputError(f"--db: {self.path} is a directory, expected a database file")
         exists = self.path.exists() or self.path.is_symlink()
@@ -360,7 +361,7 @@ class Store:
             raise StoreInputError(f"--db: {self.path} does not exist")
         if not exists:
             self._new = True
-            self._made = [q for q in (self._wal(), self.path.with_name(self.path.name + ".tmp")) if not q.exists()]
+            self._beside = [q for q in (self._wal(), self.path.with_name(self.path.name + ".tmp")) if not q.exists()]
             self._make_parents()
         try:
             try:
@@ -385,6 +386,11 @@ class Store:
         return self.path.with_name(self.path.name + ".wal")
 
     def _make_parents(self):
+        for q in self.path.parents:
+            if q.exists():
+                if not q.is_dir():
+                    raise StoreInputError(f"--db: {self.path}: {q} is a file, not a folder")
+                break
         missing = [q for q in self.path.parents if not q.exists()]
         for q in reversed(missing):
             try:
@@ -393,11 +399,8 @@ class Store:
                 continue
             except OSError as e:
                 self._remove_new()
-                if isinstance(e, NotADirectoryError):
-                    raise StoreInputError(f"--db: cannot create {self.path.parent}: a part of it is a file, "
-                                          "not a folder") from None
                 raise StoreRuntimeError(f"database {self.path}: cannot create {q} ({e.strerror or e})") from None
-            self._made.append(q)
+            self._folders.append(q)
 
     # ---- lifecycle -------------------------------------------------------------------
     def close(self):
@@ -415,7 +418,7 @@ class Store:
     def _remove_new(self):
         """Remove the file this Store created, its WAL and temp folder and the folders made for it."""
         if self._new:
-            for q in (self.path, *self._made):
+            for q in (self.path, *self._beside, *reversed(self._folders)):
                 try:
                     if q.is_dir() and not q.is_symlink():
                         q.rmdir()  # only when empty: a folder someone filled meanwhile stays
@@ -433,6 +436,7 @@ class Store:
 
     def _check_format(self) -> str | None:
         """The schema version of an existing file (None for a DuckDB file with no tables yet)."""
+        self._check_size()
         tables = {r[0] for r in self.con.execute("SELECT table_name FROM information_schema.tables").fetchall()}
         if "meta" not in tables:
             if tables:
@@ -450,6 +454,20 @@ class Store:
                                   f"this acrolearn reads versions 1 to {SCHEMA_VERSION} (upgrade acrolearn)")
         raise StoreInputError(f"--db: {self.path} has an unknown schema version {v!r}; "
                               f"this acrolearn reads versions 1 to {SCHEMA_VERSION}")
+
+    def _check_size(self):
+        """A file shorter than the blocks DuckDB's header lists is truncated, even where the blocks
+        read first (the catalog) are still there.  Without a WAL only: replaying one may add blocks
+        that are not written yet."""
+        if self._wal().exists():
+            return
+        cur = self.con.execute("PRAGMA database_size")
+        row = dict(zip([d[0] for d in cur.description], cur.fetchall()[0]))
+        need = int(row["total_blocks"]) * int(row["block_size"])
+        size = self.path.stat().st_size
+        if size < need:
+            raise StoreInputError(f"--db: {self.path} is truncated ({size} bytes, its {row['total_blocks']} blocks "
+                                  f"need {need}); restore it from a copy or give a new file name")
 
     def _migrate(self, con, version: str):
         """Bring a database of an older schema version to this one, in one transaction."""

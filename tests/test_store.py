@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gzip
 import json
 import os
 import resource
@@ -9,13 +10,17 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import duckdb
 import numpy as np
 import pytest
 
+from acrolearn.cli import main
 from acrolearn.config import load_preset
-from acrolearn.store import TABLES, Store, StoreInputError, config_id
+from acrolearn.encoder import encode, encoder_array
+from acrolearn.encoder import n_states as encoded_states
+from acrolearn.store import SCHEMA_VERSION, TABLES, TIMING_COLUMNS, Store, StoreInputError, config_id
 
 REF_SECONDS: list[float] = []
 SMALL = ["--runs", "2", "--set", "run.episodes=4", "--set", "run.episode_seconds=8"]
@@ -28,9 +33,21 @@ def cli(*args, env=None, preexec_fn=None, timeout=240):
                           env=e, preexec_fn=preexec_fn, timeout=timeout)
 
 
-def contents(path):
+def contents(path, drop=()):
+    """Every table's rows, sorted, without timing columns (and the columns in ``drop``)."""
     with Store(path, read_only=True) as s:
-        return {t: s.table_rows(t) for t in TABLES}
+        if not drop:
+            return {t: s.table_rows(t) for t in TABLES}
+        out = {}
+        for t in TABLES:
+            cols = sorted(r[0] for r in s.con.execute("SELECT column_name FROM information_schema.columns "
+                                                      "WHERE table_name = ?", [t]).fetchall()
+                          if r[0] not in (*TIMING_COLUMNS.get(t, ()), *drop))
+            q = f"SELECT {', '.join(cols)} FROM {t}" + (" WHERE key NOT IN ('created_by', 'migrated_by')"
+                                                       if t == "meta" else "")
+            out[t] = sorted((tuple("NaN" if isinstance(x, float) and x != x else x for x in r)
+                            for r in s.con.execute(q).fetchall()), key=repr)
+        return out
 
 
 @pytest.fixture(scope="module")
@@ -273,3 +290,121 @@ def test_ctrl_c_inside_a_store_call_arrives_after_it(tmp_path):
         assert len(calls) == 1  # the statement ran to its end before the interrupt
         assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
         assert s.done_runs(cid) == set()
+
+
+# ----------------------------------------------------------------------------- records and schema versions
+# tests/data/store-v1-general.duckdb.gz: a schema-1 database written by the code before schema 2
+# (main at abc4366) with `acrolearn study run general --db F --runs 1` and GENERAL's --set values.
+V1_FIXTURE = Path(__file__).parent / "data" / "store-v1-general.duckdb.gz"
+GENERAL = ["--set", "run.episodes=2", "--set", "run.episode_seconds=4", "--set", "grid.dtheta_deg=30",
+           "--set", "grid.dthetad=2", "--quiet", "--workers", "1"]
+
+
+def v1_copy(tmp_path, name="v1.duckdb"):
+    p = tmp_path / name
+    p.write_bytes(gzip.decompress(V1_FIXTURE.read_bytes()))
+    return p
+
+
+def check_records(db):
+    """configurations.n_states is the encoder's; each stored state decodes into its parts."""
+    with Store(db, read_only=True) as s:
+        rows = s.con.execute("SELECT config_id, n_states FROM configurations").fetchall()
+        general = 0
+        for cid, ns in rows:
+            cfg = s.config(cid)
+            E = encoder_array(cfg)
+            assert ns == encoded_states(cfg)
+            vf = s.con.execute("SELECT state, i_theta, i_thetad, i_elbow, i_memory, terminal FROM value_functions "
+                               "WHERE config_id = ? ORDER BY run, state", [cid]).fetchall()
+            n_runs = len(s.run_ids(cid))
+            assert len(vf) == ns * n_runs
+            n, d, nv = cfg.learner.elbow_cells, int(E[2]), cfg.grid.n_thetad
+            general += ns != cfg.grid.n_states
+            for state, ith, ithd, iel, imem, term in vf:
+                if state == ns - 1:
+                    assert term is True and (ith, ithd, iel, imem) == (None,) * 4
+                    continue
+                assert term is False
+                assert 0 <= ith < cfg.grid.n_theta and 0 <= ithd < nv and 0 <= iel < n and 0 <= imem < d
+                # the encoder's own map from (cell, elbow, memory) gives the stored state
+                u = np.radians(cfg.actuator.u_min_deg) + (iel + 0.5) / n * np.radians(
+                    cfg.actuator.u_max_deg - cfg.actuator.u_min_deg)
+                assert encode(ith * nv + ithd, u, imem, E) == state
+        assert general >= 1
+        return len(rows)
+
+
+def test_general_learner_states_recorded(tmp_path):
+    db = tmp_path / "g.duckdb"
+    assert main(["study", "run", "general", "--db", str(db), "--runs", "1", *GENERAL]) == 0
+    assert check_records(db) == 7
+
+
+def test_v1_database_migrates_and_resumes(tmp_path):
+    db = v1_copy(tmp_path)
+    con = duckdb.connect(str(db), read_only=True)  # the fixture is schema 1, with its wrong records
+    assert con.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchall() == [("1",)]
+    assert set(con.execute("SELECT n_states FROM configurations").fetchall()) == {(61,)}
+    assert con.execute("SELECT max(i_theta) FROM value_functions").fetchall()[0][0] > 12
+    con.close()
+    assert main(["study", "run", "general", "--db", str(db), "--runs", "2", *GENERAL]) == 0
+    with Store(db, read_only=True) as s:
+        meta = dict(s.con.execute("SELECT key, value FROM meta").fetchall())
+        assert meta["schema_version"] == SCHEMA_VERSION == "2" and "from schema version 1" in meta["migrated_by"]
+        assert s.con.execute("SELECT count(*) FROM runs").fetchall()[0][0] == 14
+    check_records(db)
+    fresh = tmp_path / "fresh.duckdb"  # the same history with this code: one run each, then two
+    assert main(["study", "run", "general", "--db", str(fresh), "--runs", "1", *GENERAL]) == 0
+    assert main(["study", "run", "general", "--db", str(fresh), "--runs", "2", *GENERAL]) == 0
+    # the migrated runs are the runs this code writes (but for the commit that wrote them)
+    assert contents(db, drop=("git_commit",)) == contents(fresh, drop=("git_commit",))
+
+
+def test_v1_database_read_only(tmp_path, capsys):
+    """A reader migrates an old database when it can write it; where it cannot (another reader holds
+    it) it reads it as it is."""
+    db = v1_copy(tmp_path)
+    holder = subprocess.Popen([sys.executable, "-c", f"import duckdb, time; c = duckdb.connect({str(db)!r}, "
+                               "read_only=True); print('ready', flush=True); time.sleep(120)"],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "ready"
+        assert main(["study", "status", "general", "--db", str(db), "--json"]) == 0
+        st = json.loads(capsys.readouterr().out)
+        assert st["configurations"]["ico-physical"]["runs_done"] == 1
+    finally:
+        holder.kill()
+        holder.wait()
+    con = duckdb.connect(str(db), read_only=True)
+    assert con.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchall() == [("1",)]
+    con.close()
+    assert main(["study", "status", "general", "--db", str(db), "--json"]) == 0
+    capsys.readouterr()
+    with Store(db, read_only=True) as s:
+        assert s.schema_version == "2"
+        assert s.con.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchall() == [("2",)]
+    check_records(db)
+
+
+def test_failed_migration_leaves_version_1(tmp_path):
+    """The migration is one transaction: a full disk during it leaves the schema-1 database as it was."""
+    db = v1_copy(tmp_path)
+    before = contents_v1(db)
+
+    def small_disk():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (16 * 1024, 16 * 1024))  # the WAL cannot grow past this
+
+    r = cli("study", "run", "general", "--db", str(db), "--runs", "2", *GENERAL, preexec_fn=small_disk)
+    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1 and str(db) in r.stderr, r.stderr
+    assert contents_v1(db) == before
+
+
+def contents_v1(db):
+    con = duckdb.connect(str(db), read_only=True)
+    try:
+        return {t: con.execute(f"SELECT * FROM {t} ORDER BY ALL").fetchall() for t in ("meta", "configurations",
+                                                                                      "value_functions")}
+    finally:
+        con.close()

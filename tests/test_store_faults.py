@@ -108,7 +108,7 @@ def _flipped(real_db, tmp_path):
     checksum covers)."""
     con = duckdb.connect(str(real_db), read_only=True)
     cur = con.execute("PRAGMA database_size")
-    row = dict(zip([d[0] for d in cur.description], cur.fetchall()[0]))
+    row = dict(zip([d[0] for d in cur.description], cur.fetchall()[0], strict=True))
     con.close()
     b = real_db.read_bytes()
     bs, header = int(row["block_size"]), len(b) - int(row["total_blocks"]) * int(row["block_size"])

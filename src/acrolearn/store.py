@@ -462,7 +462,7 @@ class Store:
         if self._wal().exists():
             return
         cur = self.con.execute("PRAGMA database_size")
-        row = dict(zip([d[0] for d in cur.description], cur.fetchall()[0]))
+        row = dict(zip([d[0] for d in cur.description], cur.fetchall()[0], strict=True))
         need = int(row["total_blocks"]) * int(row["block_size"])
         size = self.path.stat().st_size
         if size < need:
@@ -535,6 +535,13 @@ class Store:
         self._tx = False
         self._wrote = True
 
+    def _rollback(self):
+        self._tx = False
+        try:
+            self.con.execute("ROLLBACK")
+        except Exception:
+            pass
+
     # ---- writing ---------------------------------------------------------------------
     def register_config(self, cfg: Config) -> str:
         """Insert ``cfg`` (if new) and return its config_id; ``n_states`` counts the encoder's states
@@ -569,11 +576,11 @@ class Store:
             self._begin()
             cids = [self.register_config(cfg) for _, cfg in members]
             self.con.execute("DELETE FROM studies WHERE study = ? AND actuator = ?", [study, actuator])
-            self.con.execute("INSERT INTO studies (study, actuator, title, runs_planned, acrolearn_version, git_commit) "
-                             "VALUES (?, ?, ?, ?, ?, ?)",
+            self.con.execute("INSERT INTO studies (study, actuator, title, runs_planned, acrolearn_version, "
+                             "git_commit) VALUES (?, ?, ?, ?, ?, ?)",
                              [study, actuator, title, runs, prov["acrolearn_version"], prov["git_commit"]])
             self.con.execute("DELETE FROM study_configs WHERE study = ? AND actuator = ?", [study, actuator])
-            for pos, ((label, _), cid) in enumerate(zip(members, cids)):
+            for pos, ((label, _), cid) in enumerate(zip(members, cids, strict=True)):
                 self.con.execute("INSERT INTO study_configs VALUES (?, ?, ?, ?, ?)", [study, actuator, label, cid, pos])
             self._commit()
         except Exception as e:
@@ -760,7 +767,7 @@ class Store:
         cur = self.con.execute("SELECT * FROM comparisons WHERE actuator = ? ORDER BY level, controller, start_seed, "
                                "policy_run", [actuator])
         names = [d[0] for d in cur.description]
-        rows = [dict(zip(names, r)) for r in cur.fetchall()]
+        rows = [dict(zip(names, r, strict=True)) for r in cur.fetchall()]
         if not rows:
             return None
         res = self.con.execute("SELECT controller, level, t, theta, theta_d, u, energy, command, torque, power FROM "
@@ -768,7 +775,7 @@ class Store:
                                [actuator]).fetchnumpy()
         trajs = {}
         if len(res["t"]):
-            keys = list(zip(res["controller"], res["level"]))
+            keys = list(zip(res["controller"], res["level"], strict=True))
             for key in dict.fromkeys(keys):
                 m = (res["controller"] == key[0]) & (res["level"] == key[1])
                 trajs[(str(key[0]), float(key[1]))] = {k: np.asarray(res[k][m], dtype=float) for k in
@@ -788,7 +795,7 @@ class Store:
     def studies(self) -> list[dict]:
         rows = self.con.execute("SELECT study, actuator, title, runs_planned FROM studies ORDER BY study, actuator"
                                 ).fetchall()
-        return [dict(zip(("study", "actuator", "title", "runs_planned"), r)) for r in rows]
+        return [dict(zip(("study", "actuator", "title", "runs_planned"), r, strict=True)) for r in rows]
 
     def study_members(self, study: str, actuator: str) -> list[tuple[str, str]]:
         """(label, config_id) of a study, in its order."""
@@ -838,7 +845,7 @@ class Store:
     def runs_table(self, cid: str) -> list[dict]:
         cur = self.con.execute("SELECT * FROM runs WHERE config_id = ? ORDER BY run", [cid])
         names = [d[0] for d in cur.description]
-        return [dict(zip(names, r)) for r in cur.fetchall()]
+        return [dict(zip(names, r, strict=True)) for r in cur.fetchall()]
 
     def trajectory(self, cid: str, run: int, episode: int) -> np.ndarray:
         """(n, len(REC_FIELDS)) recorded samples of one episode (empty if not recorded)."""

@@ -40,9 +40,10 @@ def leftovers(p):
 
 @pytest.fixture(scope="module")
 def real_db(tmp_path_factory):
-    """A real (small) acrolearn database of one training."""
+    """A real (small) acrolearn database: one run of each configuration of the `mass` study."""
     p = tmp_path_factory.mktemp("real") / "real.duckdb"
-    assert main(TRAIN + ["--db", str(p)]) == 0
+    assert main(["study", "run", "mass", "--db", str(p), "--runs", "1", "--set", "run.episodes=2",
+                 "--set", "run.episode_seconds=4", "--workers", "1", "--quiet"]) == 0
     return p
 
 
@@ -142,7 +143,8 @@ def test_corrupt_block_is_bad_input_not_a_lock(real_db, tmp_path):
     assert hits >= 3
 
 
-def test_corrupt_block_through_the_cli_exit_2(real_db, tmp_path, capsys):
+@pytest.mark.parametrize("command", ["export", "report"])
+def test_corrupt_block_through_the_cli_exit_2(command, real_db, tmp_path, capsys):
     """Corruption found mid-command (the file opened, a later read fails) ends in one line and exit 2."""
     for p in _flipped(real_db, tmp_path):
         try:
@@ -157,9 +159,9 @@ def test_corrupt_block_through_the_cli_exit_2(real_db, tmp_path, capsys):
     else:  # pragma: no cover
         pytest.fail("no flipped block was read")
     before = p.read_bytes()
-    rc, err = run_cli(capsys, "report", "--db", p, "--out", tmp_path / "rep")
+    rc, err = run_cli(capsys, *COMMANDS[command](p, tmp_path))
     assert rc == 2 and one_line(err) and "corrupt" in err, err
-    assert p.read_bytes() == before and not (tmp_path / "rep").exists()
+    assert p.read_bytes() == before and not (tmp_path / "rep").exists() and not (tmp_path / "pq").exists()
 
 
 # ----------------------------------------------------------------------------- locked

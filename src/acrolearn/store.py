@@ -310,7 +310,7 @@ def _migrate_1(con) -> None:
         try:
             cfg = Config.from_toml(text)
             enc.append((cid, n_states(cfg), *_encoding(cfg)))
-        except Exception:  # noqa: BLE001 - an unreadable old config: its rows are marked unknown
+        except Exception:  # an unreadable old config: its rows are marked unknown (NULL)
             continue
     con.execute("CREATE TEMP TABLE _enc (config_id VARCHAR, ns INTEGER, nv INTEGER, n INTEGER, d INTEGER, "
                 "term INTEGER)")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import sys
 
@@ -181,8 +182,14 @@ def test_pumping_tuned_at_the_ico_target_swings_up_to_it():
 def test_tune_levels_bad_input_is_one_line_exit_2(capsys):
     from acrolearn.cli import main
 
-    for bad in ("3", "a,b", ""):
-        assert main(["tune", "--controller", "pumping", "--levels", bad]) == 2 if bad else True
-        err = capsys.readouterr().err.strip().splitlines()
-        if bad:
-            assert len(err) == 1 and "--levels" in err[0]
+    for bad in ("3", "a,b", "0", "2", "-0.5", "1,nan", "1,,1"):
+        assert main(["tune", "--controller", "pumping", "--levels", bad]) == 2, bad
+        out, err = capsys.readouterr()
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("acrolearn: error: --levels"), err
+        assert out == "" and "Traceback" not in err
+    # a value inside the domain (0, 2) is accepted: the tuned block is printed for that level
+    assert main(["tune", "--controller", "pumping", "--levels", "1.0"]) == 0
+    out, err = capsys.readouterr()
+    assert err == "" and out.startswith("[pumping-ico.paper]") and "--levels 1.0" in out
+    assert re.search(r"^score = \d+\.\d{4}$", out, re.M)

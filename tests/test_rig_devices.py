@@ -118,10 +118,9 @@ def test_i2c_errors_retried_then_refused():
     bus.online = False  # unplugged
     with pytest.raises(M.ImuError, match="4 burst reads in a row failed"):
         dev.read()
-    try:
+    with pytest.raises(OSError) as e:  # an unplugged bus answers every transfer with EREMOTEIO
         bus.read_byte_data(0x68, 0x75)
-    except OSError as e:
-        assert e.errno == errno.EREMOTEIO == 121
+    assert e.value.errno == errno.EREMOTEIO == 121
 
 
 # ----------------------------------------------------------------------------- servo

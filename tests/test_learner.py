@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from acrolearn._jit import py_func
+from acrolearn._jit import JIT_ENABLED, py_func
 from acrolearn.learner import TabularModel
 
 
@@ -173,20 +173,35 @@ def test_low_rank_update_matches_a_dense_solve():
     rng = np.random.default_rng(7)
     m = grid_model(rng, 6, 5, n_actions=3)
     gamma = 0.999
-    m.evaluate(gamma, "exact")  # factorises this policy (compiled path; SuperLU has no factors kept)
+    # the band LU keeps its factors; evaluate() takes it when compiled (SuperLU keeps none),
+    # so without numba the band path is called directly: it runs as plain Python then
+    def band_evaluate():
+        if JIT_ENABLED:
+            assert m.evaluate(gamma, "exact") == 1
+        else:
+            assert m._evaluate_band(gamma)
+
+    band_evaluate()  # factorises this policy
     fact = m._fact
+    assert fact is not None and fact["max_changed"] >= 2 and np.array_equal(fact["policy"], m.policy)
     base = m.policy.copy()
     for c in (0, 1, 2):
         m.policy[:] = base
         idx = rng.choice(m.n_states, c, replace=False)
         m.policy[idx] = (m.policy[idx] + 1) % 3
-        m.evaluate(gamma, "exact")
-        if fact is not None:
-            assert m._fact is fact  # reused, not refactorised
+        band_evaluate()
+        assert m._fact is fact  # reused, not refactorised
         np.testing.assert_allclose(m.v, dense_evaluation(m, gamma), rtol=1e-10, atol=1e-8)
+    # a change in more states than the update handles: factorised anew
+    m.policy[:] = (base + 1) % 3
+    band_evaluate()
+    assert m._fact is not fact and np.array_equal(m._fact["policy"], m.policy)
+    np.testing.assert_allclose(m.v, dense_evaluation(m, gamma), rtol=1e-10, atol=1e-8)
     # new counts invalidate the factors
+    fact = m._fact
     m.merge(np.array([0]), np.array([0]), np.array([1]), np.array([-1.0]), 1, terminal=m.n_states - 1, restart=True)
-    m.evaluate(gamma, "exact")
+    band_evaluate()
+    assert m._fact is not fact and m._fact["version"] == m._version
     np.testing.assert_allclose(m.v, dense_evaluation(m, gamma), rtol=1e-10, atol=1e-8)
 
 

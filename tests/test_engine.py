@@ -86,11 +86,32 @@ def test_worker_count_does_not_change_results():
 
 
 def test_learning_curve_columns_are_consistent():
-    cfg = small_cfg(**{"task.metric_after_s": 10.0})
+    cfg = small_cfg(**{"task.metric_after_s": 10.0, "run.record_every": 1})
     r = train_run(cfg, 0)
     e = r.episodes
-    assert np.all(e["mean_reward"] <= 0)
     n = cfg.run.steps_per_episode
+    # every column of a recorded episode, recomputed from its per-step recording (t, theta,
+    # theta_d, u, energy, reward) with the paper's energy h = theta_d^2/2 + alpha (1 - cos theta)
+    # and reward -(h - 1.3 alpha)^2, or the terminal penalty at a grid exit
+    alpha = cfg.plant_params.alpha
+    for ep in (1, 4):
+        rec = r.recordings[ep]
+        i = ep - 1
+        assert rec.shape == (n, 6)
+        np.testing.assert_allclose(rec[:, 0], np.arange(1, n + 1) * cfg.run.dt, rtol=1e-12)
+        h = 0.5 * rec[:, 2] ** 2 + alpha * (1.0 - np.cos(rec[:, 1]))
+        np.testing.assert_allclose(rec[:, 4], h, rtol=1e-9, atol=1e-12)
+        exit_ = np.abs(rec[:, 2]) >= cfg.grid.thetad_max
+        np.testing.assert_array_equal(rec[exit_, 5], cfg.task.terminal_penalty)
+        np.testing.assert_allclose(rec[~exit_, 5], -(h[~exit_] - 1.3 * alpha) ** 2, rtol=1e-9, atol=1e-12)
+        assert e["grid_exits"][i] == exit_.sum()
+        assert e["mean_reward"][i] == pytest.approx(rec[:, 5].mean(), rel=1e-12)
+        assert e["mean_energy"][i] == pytest.approx(h.mean(), rel=1e-9)
+        assert e["max_energy"][i] == pytest.approx(h.max(), rel=1e-9)
+        assert e["mean_abs_thetad"][i] == pytest.approx(np.abs(rec[:, 2]).mean(), rel=1e-12)
+        assert e["mean_reward_after"][i] == pytest.approx(rec[1000:, 5].mean(), rel=1e-12)
+        u = np.concatenate([[np.radians(cfg.actuator.u_start_deg)], rec[:, 3]])
+        assert e["elbow_travel"][i] == pytest.approx(np.abs(np.diff(u)).sum(), rel=1e-9)
     half = n // 2
     np.testing.assert_allclose(e["mean_reward"], (e["mean_reward_after"] * (n - half) + e["mean_reward_before"] * half) / n)
     assert e["episode"].tolist() == [1, 2, 3, 4]

@@ -140,7 +140,17 @@ def test_policy_of_another_encoder_is_refused_and_evaluate_runs(tmp_path):
     r = cli("evaluate", "--policy", str(model), "--seconds", "20", "--last-seconds", "10", "--runs", "2", "--json")
     assert r.returncode == 0, r.stderr
     ev = json.loads(r.stdout)
-    assert ev["runs"] == 2 and ev["score"] <= 0 and ev["grid_exits"] >= 0
+    assert ev["runs"] == 2 and ev["last_seconds"] == 10 and len(ev["per_start"]) == 2
+    # the CLI's numbers are those of the greedy policy from the starts of seeds 0 and 1,
+    # averaged: recomputed here in-process
+    from acrolearn.controllers import evaluate
+
+    pol = TabularPolicy.from_file(model)
+    rows = [evaluate(pol, pol.cfg, 20.0, np.random.default_rng(s), last_seconds=10.0) for s in (0, 1)]
+    for k in ("score", "rms", "grid_exits"):
+        assert ev[k] == pytest.approx(np.mean([row[k] for row in rows]), rel=1e-12, abs=1e-12), k
+        assert [p[k] for p in ev["per_start"]] == pytest.approx([row[k] for row in rows], rel=1e-12, abs=1e-12)
+    assert ev["per_start"][0]["score"] != ev["per_start"][1]["score"]  # two different starts
     r = cli("robustness", "--perturbation", "wind", "--seconds", "5")
     assert r.returncode == 2 and "--perturbation" in r.stderr and "m2" in r.stderr
 

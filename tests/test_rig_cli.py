@@ -163,11 +163,21 @@ def test_run_a_learned_policy_without_exploring_or_learning(tmp_path, capsys):
                           "--out", str(out_dir), "--json", *SHORT], capsys)
     assert code == 0, err
     summary = json.loads(out)
-    assert summary["grid_exits"] >= 0 and summary["mean_reward"] <= 0
     recs = [json.loads(line) for line in (out_dir / "steps.jsonl").read_text().splitlines()]
     steps = [r for r in recs if r["type"] == "step"]
     (ep,) = [r for r in recs if r["type"] == "episode"]
     assert len(steps) == 60 and ep["explored"] == 0 and recs[-1]["type"] == "done"
+    # the summary is the logged steps' (rounded to 5 decimals there): their mean reward, their
+    # exits; each step's reward is -(E - target)^2 of its logged energy, or the exit penalty
+    from acrolearn.rig.settings import learn_config, load_settings
+
+    target, penalty = summary["target"], learn_config(load_settings()).task.terminal_penalty
+    exits = sum(r["r"] == penalty for r in steps)
+    assert summary["grid_exits"] == exits
+    assert summary["mean_reward"] == pytest.approx(sum(r["r"] for r in steps) / 60, abs=1e-5)
+    for r in steps:
+        if r["r"] != penalty:
+            assert r["r"] == pytest.approx(-(r["E"] - target) ** 2, abs=1e-4 * (1 + abs(r["E"] - target)))
     # the policy decides every step: the logged action is the model's greedy action of the logged state
     from acrolearn.artifacts import load_model
 

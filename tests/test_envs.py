@@ -2,6 +2,7 @@
 and the training engine, the grid exit, rendering, registration, and SB3's DQN."""
 
 import math
+import os
 import subprocess
 import sys
 import time
@@ -292,14 +293,25 @@ def test_rgb_array_render():
 
 def test_human_render_does_not_crash_headless(monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.setenv("MPLBACKEND", "Agg")
     env = AcrobotEnergyEnv(render_mode="human", episode_seconds=0.1)
+    with pytest.warns(RuntimeWarning, match="cannot open a window.*drawing off-screen"):
+        env.reset(seed=0, options={"theta": 0.3, "theta_d": 0.0})
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        env.reset(seed=0)
+        warnings.simplefilter("error")  # warned once, not at every frame
         for _ in range(10):
-            env.step(0)
-        assert env.render() is None
+            env.step(1)
+        assert env.render() is None  # the Gymnasium API: human mode returns no frame
+    # ... but it drew the current state: link 1 from the pivot to the elbow, the clock
+    rd = env._renderer
+    p = env.plant
+    x, y = rd.link1.get_data()
+    l1 = env.cfg.plant_params.l1
+    assert (x[1], y[1]) == pytest.approx((l1 * math.sin(p.theta), -l1 * math.cos(p.theta)), abs=1e-12)
+    assert abs(p.theta - 0.3) > 1e-3 and f"t = {p.t:8.2f} s" in rd.text.get_text() and p.t == pytest.approx(0.1)
+    assert rd.bar.get_height() == pytest.approx(p.energy)
     env.close()
+    assert env._renderer is None
 
 
 # ------------------------------------------------------------ registration
@@ -326,8 +338,20 @@ def test_import_acrolearn_is_light_and_registers():
 
 
 # --------------------------------------------------------- Stable-Baselines3
+def _sb3():
+    """stable_baselines3, or a skip where it is not installed, except in CI (the CI
+    environment variable set), which installs the [rl] extra: there a missing SB3 fails."""
+    try:
+        import stable_baselines3
+    except ImportError as e:
+        if os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no"):
+            pytest.fail(f"CI is set but stable_baselines3 is not installed ({e}); install the [rl] extra")
+        pytest.skip("stable_baselines3 not installed (pip install 'acrolearn[rl]'); CI runs this test")
+    return stable_baselines3
+
+
 def test_sb3_dqn_trains_on_energy_env():
-    sb3 = pytest.importorskip("stable_baselines3")
+    sb3 = _sb3()
     import torch
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 

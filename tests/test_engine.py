@@ -1,6 +1,7 @@
 """The engine: compiled vs plain-Python twins, determinism, batch and worker independence."""
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -9,6 +10,7 @@ import textwrap
 import numpy as np
 import pytest
 
+from acrolearn.config import load_preset
 from acrolearn.engine import train, train_batch, train_run
 
 from conftest import small_cfg
@@ -133,3 +135,78 @@ def test_an_episode_in_pieces_equals_one_piece(monkeypatch):
         np.testing.assert_array_equal(a.model.v, b.model.v)
         for ep in a.recordings:
             np.testing.assert_array_equal(a.recordings[ep], b.recordings[ep])
+
+
+def _kernel_episode(cfg, acts, start):
+    """One episode of the compiled kernel with a prescribed action sequence: every decision
+    explores (eps = 1) and step t's raw draw is chosen so that its uniform picks acts[t]."""
+    from acrolearn.actuators import USTART
+    from acrolearn.engine import REC_FIELDS, STATE_SIZE, STATS_SIZE, Compiled, run_episodes
+
+    c = Compiled.from_config(cfg)
+    n, na = len(acts), len(c.actions)
+    bits = np.floor((acts + 0.5) / na * 2.0**32).astype(np.uint64)  # the uniform of step t: bits / 2^32
+    raw = np.zeros((1, (n + 1) // 2), dtype=np.uint64)
+    raw[0, : (n + 1) // 2] = bits[0::2] << np.uint64(32)  # even steps: the high word, odd steps: the low
+    raw[0, : n // 2] |= bits[1::2]
+    states = np.zeros((1, STATE_SIZE))
+    states[0, :5] = [start[0], start[1], c.A[USTART], 0.0, c.A[USTART]]
+    states[0, 10] = 1.0
+    log_s, log_a, log_s2 = (np.empty((1, n), dtype=np.int64) for _ in range(3))
+    log_r = np.empty((1, n))
+    rec = np.empty((1, n + 1, len(REC_FIELDS)))
+    stats = np.zeros((1, STATS_SIZE))
+    ntr = np.zeros(1, dtype=np.int64)
+    nrec = run_episodes(c.P, c.A, c.G, c.T, c.actions, np.zeros((1, c.n_states), dtype=np.int64), 1.0, states,
+                        raw, n, log_s, log_a, log_s2, log_r, 1, rec, stats, c.E, cfg.learner.gamma, ntr)
+    assert nrec == n and ntr[0] == n
+    return log_s[0], log_a[0], log_s2[0], log_r[0], rec[0, :n], stats[0], states[0]
+
+
+@pytest.mark.parametrize("accel", [math.inf, 2000.0], ids=["impulsive", "accel-limited"])
+def test_kernel_matches_the_closed_loop_plant_under_the_physical_actuator(accel):
+    """The compiled episode loop against closedloop.Plant, stepped one control step at a time
+    by the same actions: all five actions (moves over several steps, stops and reversals with
+    their momentum kicks, or the trapezoidal profile under an acceleration limit), from a start
+    near the grid's edge so that the run leaves the grid and restarts, over 20 s."""
+    from acrolearn.closedloop import Plant
+    from acrolearn.engine import ST_EXITS, ST_EXPLORED, ST_TRAVEL
+
+    actions = ["a1", "a2", "a3", "a4", "a5"]
+    cfg = load_preset("ico", {"actuator.model": "physical", "actuator.accel_limit": accel,
+                              "actuator.actions": actions, "run.episode_seconds": 20.0})
+    n = cfg.run.steps_per_episode
+    rng = np.random.default_rng(4)
+    acts = rng.choice(5, size=n, p=[0.3, 0.3, 0.1, 0.15, 0.15])  # reversals often, big moves sometimes
+    start = (2 * math.pi - 1.0, 4.95)
+    ls, la, ls2, lr, rec, stats, final = _kernel_episode(cfg, acts, start)
+    np.testing.assert_array_equal(la, acts)
+
+    plant = Plant(cfg)
+    plant.reset(*start)
+    penalty = cfg.task.terminal_penalty
+    exits, kicks, travel = 0, 0, 0.0
+    worst = 0.0
+    for t, a in enumerate(acts):
+        assert ls[t] == plant.state_index(), t
+        u0, w0 = plant.u, plant.u_d
+        step = plant.step(plant.setpoint_after(int(a) + 1))
+        travel += abs(plant.u - u0)
+        kicks += accel == math.inf and w0 != 0.0 and np.sign(step["u_d"]) == -np.sign(w0)
+        r = step["reward"]
+        got = (plant.theta, plant.theta_d, plant.u)
+        s2 = plant.state_index()
+        if s2 == plant.terminal:
+            r = penalty
+            exits += 1
+            plant.restart_after_exit()
+        assert ls2[t] == s2, t
+        worst = max(worst, np.abs(rec[t, 1:4] - got).max())
+        assert lr[t] == pytest.approx(r, rel=1e-9, abs=1e-9), t
+    assert worst < 1e-9, worst
+    assert exits >= 1 and stats[ST_EXITS] == exits and stats[ST_EXPLORED] == n
+    assert stats[ST_TRAVEL] == pytest.approx(travel, rel=1e-9)
+    if accel == math.inf:
+        assert kicks > 100  # reversals at full speed: each a momentum kick
+    np.testing.assert_allclose(final[:5], [plant.theta, plant.theta_d, plant.u, plant.u_d, plant.c],
+                               rtol=1e-9, atol=1e-9)

@@ -183,24 +183,76 @@ def test_energy_start_option():
 
 
 # -------------------------------------------------------- agreement with the plant
+def _reference_trajectory(cfg, lagrangian, start, codes):
+    """(theta, theta_d, u, c) after each control step, integrated here independently of
+    acrolearn's plant and actuator: the elbow schedule from the action rules (a1/a2: setpoint
+    -/+ one step, a3: keep, a4/a5: to u_min/u_max, clipped to the range), the elbow moving
+    toward its setpoint at step/dt and resting there (u_dd = 0 between the jumps of its speed),
+    link 1 from the sympy Lagrangian by DOP853 over each piece; under the physical actuator
+    every jump of the elbow speed keeps link 1's generalized momentum dL/d theta_d."""
+    from scipy.integrate import solve_ivp
+
+    p = cfg.plant_params
+    prm = (p.m1, p.lc1, p.J1, p.m2, p.l1, p.lc2, p.J2, p.d1, p.d2, p.g)
+    f_thdd, p_theta = lagrangian["theta_dd"], lagrangian["p_theta"]
+    physical = cfg.actuator.model == "physical"
+    step, dt = math.radians(cfg.actuator.angle_step_deg), cfg.run.dt
+    v = step / dt
+    umin, umax = math.radians(cfg.actuator.u_min_deg), math.radians(cfg.actuator.u_max_deg)
+    u = c = math.radians(cfg.actuator.u_start_deg)
+    th, om, w = start[0], start[1], 0.0
+    out = []
+    for code in codes:
+        c = min(max({1: c - step, 2: c + step, 3: c, 4: umin, 5: umax}[code], umin), umax)
+        tmove = min(abs(c - u) / v, dt)
+        for dur, wp in ((tmove, math.copysign(v, c - u)), (dt - tmove, 0.0)):
+            if dur <= 1e-9 * dt:
+                continue
+            if physical and wp != w:  # p_theta(u, theta_d, u_d) is the same just before and after
+                p0 = p_theta(th, u, om, w, 0.0, *prm)
+                p1 = p_theta(th, u, 0.0, wp, 0.0, *prm)
+                slope = p_theta(th, u, 1.0, wp, 0.0, *prm) - p1  # p_theta is linear in theta_d
+                om = (p0 - p1) / slope
+            w, u0 = wp, u
+
+            def rhs(t, y, u0=u0, wp=wp):
+                return [y[1], f_thdd(y[0], u0 + wp * t, y[1], wp, 0.0, *prm)]
+
+            sol = solve_ivp(rhs, (0.0, dur), [th, om], method="DOP853", rtol=1e-12, atol=1e-12)
+            th, om = sol.y[0, -1], sol.y[1, -1]
+            u = u0 + wp * dur
+        if abs(u - c) <= 1e-9:
+            u = c
+        out.append((th, om, u, c))
+    return np.array(out)
+
+
 @pytest.mark.parametrize("model", ["paper", "physical"])
-def test_step_matches_closedloop_plant(model):
+def test_step_matches_an_independent_integration(model, lagrangian):
+    """The env's trajectory under all five actions against :func:`_reference_trajectory`
+    (the env is built on closedloop.Plant; this reference shares no code with either)."""
     actions = ["a1", "a2", "a3", "a4", "a5"]
-    env = AcrobotEnergyEnv(actuator=model, full_state=True, overrides={"actuator.actions": actions,
-                                                                       "actuator.accel_limit": 2000.0})
-    plant = Plant(env.cfg)
-    start = {"theta": 0.4, "theta_d": -0.3}
-    obs, _ = env.reset(options=start)
-    plant.reset(start["theta"], start["theta_d"])
+    env = AcrobotEnergyEnv(actuator=model, full_state=True, overrides={"actuator.actions": actions})
+    start = (0.4, -0.3)
+    env.reset(options={"theta": start[0], "theta_d": start[1]})
     rng = np.random.default_rng(1)
-    codes = {"a1": 1, "a2": 2, "a3": 3, "a4": 4, "a5": 5}
-    for a in rng.integers(0, 5, size=300):
-        rec = plant.step(plant.setpoint_after(codes[actions[a]]))
+    acts = rng.choice(5, size=500, p=[0.35, 0.35, 0.1, 0.1, 0.1])
+    ref = _reference_trajectory(env.cfg, lagrangian, start, acts + 1)
+    alpha, target = env.cfg.plant_params.alpha, env.target
+    assert target == pytest.approx(1.3 * 9.81 / 4)
+    got = []
+    for k, a in enumerate(acts):
         obs, r, term, trunc, info = env.step(int(a))
-        assert plant.state_index() != env.unwrapped._terminal  # stays inside the grid here
-        np.testing.assert_array_equal(obs, [rec["theta"], rec["theta_d"], rec["u"], rec["u_d"], rec["c"]])
-        assert r == rec["reward"] and info["energy"] == rec["energy"] and info["torque"] == rec["torque"]
-        assert not term and not trunc
+        assert not term and not trunc and not info["exited"]  # stays inside the grid here
+        got.append(obs)
+        h = 0.5 * ref[k, 1] ** 2 + alpha * (1 - math.cos(ref[k, 0]))  # the paper's h of the reference
+        assert info["energy"] == pytest.approx(h, abs=1e-5) and r == pytest.approx(-(h - target) ** 2, abs=1e-4)
+    got = np.array(got)
+    dth = np.angle(np.exp(1j * (got[:, 0] - ref[:, 0])))  # theta is wrapped to [0, 2 pi)
+    assert np.abs(dth).max() < 1e-7 and np.abs(got[:, 1] - ref[:, 1]).max() < 1e-7  # measured: 4e-9
+    np.testing.assert_allclose(got[:, 2], ref[:, 2], atol=1e-9)  # the elbow angle
+    np.testing.assert_allclose(got[:, 4], ref[:, 3], atol=1e-12)  # the setpoint
+    assert np.ptp(ref[:, 2]) > math.radians(60) and np.ptp(ref[:, 1]) > 1.0  # large elbow moves, a real swing
 
 
 def test_matches_training_engine_with_grid_exits():

@@ -90,6 +90,21 @@ def test_verdict_rule():
     assert v["final('b')"] == pytest.approx(-3.0, abs=1e-3)
 
 
+@pytest.mark.parametrize("op,results", [
+    ("<", (True, False, False)), ("<=", (True, True, False)), (">", (False, False, True)),
+    (">=", (False, True, True)), ("==", (False, True, False)), ("!=", (True, False, True)),
+])
+def test_each_comparison_operator_on_ordered_and_tied_values(op, results):
+    """a OP b for final(a) below, equal to and above final(b): each operator's own truth table."""
+    data = {"lo": {"lc": _lc(-3.0)}, "mid": {"lc": _lc(-2.0)}, "mid2": {"lc": _lc(-2.0)}, "hi": {"lc": _lc(-1.0)}}
+    cl = [_claim(f"c{i}", f"final('{a}') {op} final('{b}')")
+          for i, (a, b) in enumerate((("lo", "mid"), ("mid", "mid2"), ("hi", "mid")))]
+    got = tuple(r["checks"][0]["result"] for r in C.evaluate(cl, data))
+    assert got == results
+    chained = C.evaluate([_claim("chain", f"final('lo') {op} final('mid') {op} final('hi')")], data)[0]
+    assert chained["checks"][0]["result"] is results[0]
+
+
 def test_metrics_on_crafted_curves():
     lc = np.array([[-10.0] * 10 + [-2.0] * 50, [-10.0] * 10 + [-4.0] * 50])  # 2 runs x 60
     ex = np.zeros_like(lc)

@@ -418,6 +418,17 @@ def test_sb3_dqn_trains_on_energy_env():
                         seed=0, device="cpu", verbose=0)
         model.learn(total_timesteps=3000)
         assert model.num_timesteps == 3000
+        # what DQN learned from: 3000 transitions whose rewards are the task's, -(h - H_d)^2 of
+        # the state reached (or the exit penalty), h = theta_d^2/2 + alpha (1 - cos theta)
+        buf = model.replay_buffer
+        assert buf.pos == 3000 and not buf.full
+        nxt, rew = buf.next_observations[:3000, 0].astype(float), buf.rewards[:3000, 0].astype(float)
+        alpha, target = env.unwrapped.cfg.plant_params.alpha, env.unwrapped.target
+        h = 0.5 * nxt[:, 1] ** 2 + alpha * (1 - np.cos(nxt[:, 0]))
+        inside = rew != -100.0
+        assert inside.sum() >= 2900 and np.ptp(h) > 0.1
+        np.testing.assert_allclose(rew[inside], -(h[inside] - target) ** 2, rtol=1e-5, atol=1e-5)
+        assert set(np.unique(buf.actions[:3000])) == {0, 1}
         obs, _ = env.reset(seed=1)
         total, steps = 0.0, 0
         while True:

@@ -33,7 +33,7 @@ def lagrangian():
     """theta_dd, M_u and link 1's generalized momentum p_theta = dL/d theta_d from Lagrange's
     equations of the two-link model, derived by sympy (independently of acrolearn.plant):
     functions of (theta, u, theta_d, u_d, u_dd, m1, lc1, J1, m2, l1, lc2, J2, d1, d2, g)."""
-    sp = pytest.importorskip("sympy")
+    import sympy as sp  # the [test] extra: a missing sympy is an error, not a skip
 
     t = sp.symbols("t")
     m1, lc1, J1, m2, l1, lc2, J2, d1, d2, g = sp.symbols("m1 lc1 J1 m2 l1 lc2 J2 d1 d2 g", positive=True)

@@ -1,6 +1,6 @@
 import pytest
 
-from acrolearn.config import SimPlant, RigPlant
+from acrolearn.config import RigPlant, SimPlant
 from acrolearn.plant import plant_array
 
 

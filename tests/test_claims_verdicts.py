@@ -143,7 +143,8 @@ def test_the_synthetic_study_data_read_as_intended():
     """The metrics of the synthetic data are the numbers they were built from."""
     m = C._Metrics(_data(), STUDIES)
     assert m.final("ico") == pytest.approx(-1.5, abs=1e-3) and m.first("ico") == pytest.approx(-9.9)
-    assert m.std("ico") == pytest.approx(0.5) and m.best("case11") == pytest.approx(-0.6 + 0.2 * 1.5 / 1.25 ** 0.5, abs=1e-3)
+    assert m.std("ico") == pytest.approx(0.5)
+    assert m.best("case11") == pytest.approx(-0.6 + 0.2 * 1.5 / 1.25**0.5, abs=1e-3)
     assert m.irregularity("case1") == pytest.approx(0.6, rel=0.01) and m.exits("ico") == 0.5
     assert m.std("case3") < 0.35 < 0.8 < m.std_at("case3", 100)
     assert 80 <= m.settle("ico") <= 120 and 20 <= m.settle("A3") <= 60
@@ -167,7 +168,7 @@ def test_a_claim_is_not_reproduced_on_data_that_contradict_it(shipped, cid):
         assert r["verdict"] == _verdict(expected) != "reproduced"
     # every check of the claim is false in at least one of the contradictions
     falsified = np.any([[not e for e in expected] for _, expected in CONTRADICTIONS[cid]], axis=0)
-    assert falsified.all(), [ch.expr for ch, f in zip(claim.checks, falsified) if not f]
+    assert falsified.all(), [ch.expr for ch, f in zip(claim.checks, falsified, strict=True) if not f]
 
 
 _REVERSED = {ast.Lt: ast.GtE, ast.LtE: ast.Gt, ast.Gt: ast.LtE, ast.GtE: ast.Lt, ast.Eq: ast.NotEq,

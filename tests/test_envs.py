@@ -15,7 +15,6 @@ gym = pytest.importorskip("gymnasium")
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 import acrolearn  # noqa: E402,F401  (registers the ids)
-from acrolearn.closedloop import Plant  # noqa: E402
 from acrolearn.config import load_preset  # noqa: E402
 from acrolearn.envs import (ENERGY_ID, ROTATION_ID, AcrobotEnergyEnv, AcrobotRotationEnv,  # noqa: E402
                             TabularObservation, rotation_config)

@@ -163,8 +163,9 @@ def _kernel_episode(cfg, acts, start):
     return log_s[0], log_a[0], log_s2[0], log_r[0], rec[0, :n], stats[0], states[0]
 
 
-@pytest.mark.parametrize("accel", [math.inf, 2000.0], ids=["impulsive", "accel-limited"])
-def test_kernel_matches_the_closed_loop_plant_under_the_physical_actuator(accel):
+@pytest.mark.parametrize("model,accel", [("physical", math.inf), ("physical", 2000.0), ("paper", math.inf)],
+                         ids=["physical-impulsive", "physical-accel-limited", "paper"])
+def test_kernel_matches_the_closed_loop_plant(model, accel):
     """The compiled episode loop against closedloop.Plant, stepped one control step at a time
     by the same actions: all five actions (moves over several steps, stops and reversals with
     their momentum kicks, or the trapezoidal profile under an acceleration limit), from a start
@@ -173,7 +174,7 @@ def test_kernel_matches_the_closed_loop_plant_under_the_physical_actuator(accel)
     from acrolearn.engine import ST_EXITS, ST_EXPLORED, ST_TRAVEL
 
     actions = ["a1", "a2", "a3", "a4", "a5"]
-    cfg = load_preset("ico", {"actuator.model": "physical", "actuator.accel_limit": accel,
+    cfg = load_preset("ico", {"actuator.model": model, "actuator.accel_limit": accel,
                               "actuator.actions": actions, "run.episode_seconds": 20.0})
     n = cfg.run.steps_per_episode
     rng = np.random.default_rng(4)
@@ -192,7 +193,7 @@ def test_kernel_matches_the_closed_loop_plant_under_the_physical_actuator(accel)
         u0, w0 = plant.u, plant.u_d
         step = plant.step(plant.setpoint_after(int(a) + 1))
         travel += abs(plant.u - u0)
-        kicks += accel == math.inf and w0 != 0.0 and np.sign(step["u_d"]) == -np.sign(w0)
+        kicks += w0 != 0.0 and np.sign(step["u_d"]) == -np.sign(w0)  # a reversal at full speed
         r = step["reward"]
         got = (plant.theta, plant.theta_d, plant.u)
         s2 = plant.state_index()
@@ -207,6 +208,6 @@ def test_kernel_matches_the_closed_loop_plant_under_the_physical_actuator(accel)
     assert exits >= 1 and stats[ST_EXITS] == exits and stats[ST_EXPLORED] == n
     assert stats[ST_TRAVEL] == pytest.approx(travel, rel=1e-9)
     if accel == math.inf:
-        assert kicks > 100  # reversals at full speed: each a momentum kick
+        assert kicks > 100  # each a jump of the elbow speed (a momentum kick under the physical model)
     np.testing.assert_allclose(final[:5], [plant.theta, plant.theta_d, plant.u, plant.u_d, plant.c],
                                rtol=1e-9, atol=1e-9)

@@ -181,8 +181,14 @@ def test_pumping_tuned_at_the_ico_target_swings_up_to_it():
 def test_tune_levels_bad_input_is_one_line_exit_2(capsys):
     from acrolearn.cli import main
 
-    for bad in ("3", "a,b", ""):
-        assert main(["tune", "--controller", "pumping", "--levels", bad]) == 2 if bad else True
-        err = capsys.readouterr().err.strip().splitlines()
-        if bad:
-            assert len(err) == 1 and "--levels" in err[0]
+    for bad in ("3", "a,b", "0", "2", "-0.5", "1,nan", "1,,1"):
+        assert main(["tune", "--controller", "pumping", "--levels", bad]) == 2, bad
+        out, err = capsys.readouterr()
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("acrolearn: error: --levels"), err
+        assert out == "" and "Traceback" not in err
+    # values inside the domain (0, 2) are accepted, as given (a full tune takes too long for here)
+    from acrolearn.cli import _levels
+
+    assert _levels("1.0") == (1.0,) and _levels("0.75,1.2") == (0.75, 1.2)
+    assert _levels("1e-9,1.999") == (1e-9, 1.999)

@@ -11,9 +11,12 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields
 from importlib import resources
 from typing import Any
+
+from .domains import (SEED_MAX, Limit, choice, coerce, int_list, integer, plain_str, real, str_list,
+                      validate)
 
 __all__ = [
     "ConfigError",
@@ -32,27 +35,40 @@ __all__ = [
     "list_presets",
     "load_preset",
     "parse_override",
+    "MAX_EPISODES",
+    "MAX_RUNS",
+    "MAX_SUBSTEPS",
+    "MAX_STEPS_PER_EPISODE",
+    "MAX_STATES",
+    "MAX_MODEL_BYTES",
+    "SEED_MAX",
+    "model_bytes",
 ]
+
+# Named limits of the sizes (a value above one is refused with the limit's name).  The
+# paper's largest run is 10 runs x 600 episodes x 200,000 steps and 34,561 states.
+MAX_EPISODES = Limit(1_000_000, "MAX_EPISODES")
+MAX_RUNS = Limit(10_000, "MAX_RUNS")
+MAX_SUBSTEPS = Limit(1_000, "MAX_SUBSTEPS")
+MAX_STEPS_PER_EPISODE = Limit(10_000_000, "MAX_STEPS_PER_EPISODE")
+MAX_POLICY_ITERATIONS = Limit(1_000_000, "MAX_POLICY_ITERATIONS")
+MAX_STATES = Limit(2_000_000, "MAX_STATES")
+MAX_MODEL_BYTES = Limit(2 * 1024**3, "MAX_MODEL_BYTES")
 
 
 class ConfigError(ValueError):
     """A configuration value is not allowed.  The message names the field."""
 
 
+def model_bytes(n_states: int, n_actions: int, slots: int = 8) -> int:
+    """Bytes of a :class:`acrolearn.learner.TabularModel`'s arrays (successors and counts of
+    ``slots`` per state-action pair, visit counts, rewards, values, policy and Q)."""
+    nsa = n_states * n_actions
+    return nsa * (8 * slots + 4 + 8 + 8) + n_states * (8 + 8 + 8 * n_actions)
+
+
 def _fail(name: str, msg: str):
     raise ConfigError(f"{name}: {msg}")
-
-
-def _positive(name: str, v: float, allow_zero: bool = False):
-    if not isinstance(v, (int, float)) or isinstance(v, bool) or math.isnan(v):
-        _fail(name, f"must be a number, got {v!r}")
-    if v < 0 or (v == 0 and not allow_zero):
-        _fail(name, f"must be {'>= 0' if allow_zero else '> 0'}, got {v!r}")
-
-
-def _choice(name: str, v: str, allowed: tuple[str, ...]):
-    if v not in allowed:
-        _fail(name, f"must be one of {', '.join(allowed)}; got {v!r}")
 
 
 # --------------------------------------------------------------------------- plant
@@ -67,29 +83,23 @@ class PlantParams:
     d2 [N m s] of the elbow (only enters the elbow torque); g [m/s^2].
     """
 
-    m1: float
-    l1: float
-    lc1: float
-    J1: float
-    m2: float
-    l2: float
-    lc2: float
-    J2: float
-    d1: float
-    d2: float
-    g: float
-    kind: str = "custom"
+    m1: float = real(MISSING, gt=0)
+    l1: float = real(MISSING, gt=0)
+    lc1: float = real(MISSING, gt=0, note="(link 1's centre of mass below the pivot, so that alpha > 0)")
+    J1: float = real(MISSING, gt=0)
+    m2: float = real(MISSING, gt=0)
+    l2: float = real(MISSING, gt=0)
+    lc2: float = real(MISSING, gt=0)
+    J2: float = real(MISSING, gt=0)
+    d1: float = real(MISSING, ge=0)
+    d2: float = real(MISSING, ge=0)
+    g: float = real(MISSING, gt=0)
+    kind: str = choice("custom", ("sim", "rig", "custom"))
 
     def __post_init__(self):
-        for n in ("m1", "l1", "J1", "m2", "l2", "J2", "g"):
-            _positive(f"plant.{n}", getattr(self, n))
-        for n in ("lc1", "lc2"):
-            v = getattr(self, n)
-            if not isinstance(v, (int, float)) or math.isnan(v):
-                _fail(f"plant.{n}", f"must be a number, got {v!r}")
-        _positive("plant.lc2", self.lc2)
-        _positive("plant.d1", self.d1, allow_zero=True)
-        _positive("plant.d2", self.d2, allow_zero=True)
+        validate(self, "plant")
+        if not math.isfinite(self.alpha) or self.alpha <= 0:
+            _fail("plant.m1", f"the energy coefficient alpha = m1 lc1 g / J1 must be finite and > 0, got {self.alpha!r}")
 
     @property
     def alpha(self) -> float:
@@ -101,16 +111,17 @@ class PlantParams:
 class SimPlant:
     """The paper's simulation plant (Section SIMULATION): lc = l, J1 = m1 l1^2, J2 = m2 l2^2."""
 
-    m1: float = 2.0  # kg
-    l1: float = 4.0  # m
-    m2: float = 2.0  # kg  (ICO)
-    l2: float = 1.3  # m
-    d1: float = 0.08  # N m s
-    d2: float = 0.0  # N m s (not needed when u is prescribed; only in M_u)
-    g: float = 9.81  # m/s^2
-    kind: str = "sim"
+    m1: float = real(2.0, gt=0)  # kg
+    l1: float = real(4.0, gt=0)  # m
+    m2: float = real(2.0, gt=0)  # kg  (ICO)
+    l2: float = real(1.3, gt=0)  # m
+    d1: float = real(0.08, ge=0)  # N m s
+    d2: float = real(0.0, ge=0)  # N m s (not needed when u is prescribed; only in M_u)
+    g: float = real(9.81, gt=0)  # m/s^2
+    kind: str = choice("sim", ("sim",))
 
     def __post_init__(self):
+        validate(self, "plant")
         self.resolve()
 
     def resolve(self) -> PlantParams:
@@ -134,25 +145,23 @@ class RigPlant:
     system's damping is relatively small").
     """
 
-    J_SR: float = 0.036  # kg m^2
-    m_M: float = 0.158  # kg
-    l1: float = 0.26  # m
-    m_A: float = 0.133  # kg
-    l_A: float = 0.15  # m
-    m_pi: float = 0.042  # kg
-    l_pi: float = 0.07  # m
-    m_p: float = 0.038  # kg
-    m_r: float = 0.042  # kg
-    l2: float = 0.1  # m
-    d1: float = 0.002  # N m s (assumed)
-    d2: float = 0.0  # N m s
-    g: float = 9.81  # m/s^2
-    kind: str = "rig"
+    J_SR: float = real(0.036, gt=0)  # kg m^2
+    m_M: float = real(0.158, gt=0)  # kg
+    l1: float = real(0.26, gt=0)  # m
+    m_A: float = real(0.133, gt=0)  # kg
+    l_A: float = real(0.15, gt=0)  # m
+    m_pi: float = real(0.042, gt=0)  # kg
+    l_pi: float = real(0.07, gt=0)  # m
+    m_p: float = real(0.038, gt=0)  # kg
+    m_r: float = real(0.042, gt=0)  # kg
+    l2: float = real(0.1, gt=0)  # m
+    d1: float = real(0.002, ge=0)  # N m s (assumed)
+    d2: float = real(0.0, ge=0)  # N m s
+    g: float = real(9.81, gt=0)  # m/s^2
+    kind: str = choice("rig", ("rig",))
 
     def __post_init__(self):
-        for f in fields(self):
-            if f.name != "kind":
-                _positive(f"plant.{f.name}", getattr(self, f.name), allow_zero=f.name in ("d1", "d2"))
+        validate(self, "plant")
         self.resolve()
 
     def resolve(self) -> PlantParams:
@@ -170,20 +179,21 @@ class RigPlant:
 class CustomPlant:
     """Every physical parameter given explicitly (see :class:`PlantParams`)."""
 
-    m1: float = 2.0
-    l1: float = 4.0
-    lc1: float = 4.0
-    J1: float = 32.0
-    m2: float = 2.0
-    l2: float = 1.3
-    lc2: float = 1.3
-    J2: float = 3.38
-    d1: float = 0.08
-    d2: float = 0.0
-    g: float = 9.81
-    kind: str = "custom"
+    m1: float = real(2.0, gt=0)
+    l1: float = real(4.0, gt=0)
+    lc1: float = real(4.0, gt=0, note="(link 1's centre of mass below the pivot)")
+    J1: float = real(32.0, gt=0)
+    m2: float = real(2.0, gt=0)
+    l2: float = real(1.3, gt=0)
+    lc2: float = real(1.3, gt=0)
+    J2: float = real(3.38, gt=0)
+    d1: float = real(0.08, ge=0)
+    d2: float = real(0.0, ge=0)
+    g: float = real(9.81, gt=0)
+    kind: str = choice("custom", ("custom",))
 
     def __post_init__(self):
+        validate(self, "plant")
         self.resolve()
 
     def resolve(self) -> PlantParams:
@@ -214,18 +224,17 @@ class ActuatorParams:
     consistent theta_d jump); a finite value gives a trapezoidal velocity profile.
     """
 
-    model: str = "paper"
-    angle_step_deg: float = 2.0
-    accel_limit: float = math.inf
-    u_min_deg: float = 90.0
-    u_max_deg: float = 270.0
-    u_start_deg: float = 180.0
-    actions: tuple[str, ...] = ("a1", "a2")
+    model: str = choice("paper", ("paper", "physical"))
+    angle_step_deg: float = real(2.0, gt=0, le=360)
+    accel_limit: float = real(math.inf, gt=0, inf=True, note="(inf: speed changes as impulses)")
+    u_min_deg: float = real(90.0, ge=0, le=360)
+    u_max_deg: float = real(270.0, ge=0, le=360)
+    u_start_deg: float = real(180.0, ge=0, le=360)
+    actions: tuple[str, ...] = str_list(("a1", "a2"), ACTION_NAMES + tuple(ACTION_ALIASES), min_len=1,
+                                        max_len=len(ACTION_NAMES))
 
     def __post_init__(self):
-        _choice("actuator.model", self.model, ("paper", "physical"))
-        _positive("actuator.angle_step_deg", self.angle_step_deg)
-        _positive("actuator.accel_limit", self.accel_limit)
+        validate(self, "actuator")
         if not (0.0 <= self.u_min_deg < self.u_max_deg <= 360.0):
             _fail("actuator.u_min_deg", f"need 0 <= u_min_deg < u_max_deg <= 360, got {self.u_min_deg}, {self.u_max_deg}")
         if not (self.u_min_deg <= self.u_start_deg <= self.u_max_deg):
@@ -247,14 +256,18 @@ class GridParams:
     """The state grid: theta in [0, 360) deg in cells of dtheta_deg, theta_d in
     [-thetad_max, thetad_max) rad/s in cells of dthetad; one terminal state outside."""
 
-    dtheta_deg: float = 10.0
-    dthetad: float = 0.25
-    thetad_max: float = 5.0
+    dtheta_deg: float = real(10.0, gt=0, le=360)
+    dthetad: float = real(0.25, gt=0)
+    thetad_max: float = real(5.0, gt=0)
 
     def __post_init__(self):
-        _positive("grid.dtheta_deg", self.dtheta_deg)
-        _positive("grid.dthetad", self.dthetad)
-        _positive("grid.thetad_max", self.thetad_max)
+        validate(self, "grid")
+        if self.dthetad > 2 * self.thetad_max:
+            _fail("grid.dthetad", f"must be <= 2*thetad_max = {2 * self.thetad_max:g} rad/s, got {self.dthetad!r}")
+        cells = (360.0 / self.dtheta_deg) * (2 * self.thetad_max / self.dthetad)
+        if not cells + 1 <= MAX_STATES:
+            _fail("grid.dtheta_deg", f"dtheta_deg = {self.dtheta_deg:g}, dthetad = {self.dthetad:g} and thetad_max = "
+                  f"{self.thetad_max:g} give {cells + 1:.4g} states; allowed at most {MAX_STATES:,} (MAX_STATES)")
         n = 360.0 / self.dtheta_deg
         if abs(n - round(n)) > 1e-9:
             _fail("grid.dtheta_deg", f"must divide 360 deg into whole cells (e.g. 5, 8, 10, 12, 20), got {self.dtheta_deg}")
@@ -294,33 +307,22 @@ class TaskParams:
     the steps after this time (rotation: 20 s; rig: the hold phase after 20 s).
     """
 
-    kind: str = "energy"
-    energy: str = "h"
-    c_exp: float = 7.06
-    target: float = 1.3
-    target_unit: str = "alpha"
-    terminal_penalty: float = -100.0
-    terminal_model: str = "restart"
-    start_theta_deg: float = 20.0
-    metric_after_s: float = 0.0
+    kind: str = choice("energy", ("energy", "rotation"))
+    energy: str = choice("h", ("h", "scaled"))
+    c_exp: float = real(7.06, gt=0)
+    target: float = real(1.3, gt=0)
+    target_unit: str = choice("alpha", ("alpha", "sqrt_alpha", "abs"))
+    terminal_penalty: float = real(-100.0, le=0)
+    terminal_model: str = choice("restart", ("restart", "absorbing"))
+    start_theta_deg: float = real(20.0, ge=0, le=180)
+    metric_after_s: float = real(0.0, ge=0)
 
     def __post_init__(self):
-        _choice("task.kind", self.kind, ("energy", "rotation"))
-        _choice("task.energy", self.energy, ("h", "scaled"))
-        _positive("task.c_exp", self.c_exp)
-        _positive("task.target", self.target)
-        _choice("task.target_unit", self.target_unit, ("alpha", "sqrt_alpha", "abs"))
+        validate(self, "task")
         if self.kind == "energy" and self.target_unit == "sqrt_alpha":
             _fail("task.target_unit", "an energy target is 'alpha' or 'abs'")
         if self.kind == "rotation" and self.target_unit == "alpha":
             _fail("task.target_unit", "a rotation target is 'sqrt_alpha' or 'abs'")
-        if not isinstance(self.terminal_penalty, (int, float)) or self.terminal_penalty > 0:
-            _fail("task.terminal_penalty", f"must be a number <= 0, got {self.terminal_penalty!r}")
-        _choice("task.terminal_model", self.terminal_model, ("restart", "absorbing"))
-        _positive("task.start_theta_deg", self.start_theta_deg, allow_zero=True)
-        if self.start_theta_deg > 180:
-            _fail("task.start_theta_deg", f"must be in [0, 180], got {self.start_theta_deg}")
-        _positive("task.metric_after_s", self.metric_after_s, allow_zero=True)
 
 
 # --------------------------------------------------------------------------- learner
@@ -349,40 +351,20 @@ class LearnerParams:
     action, so the random stream is the same with and without it.
     """
 
-    gamma: float = 0.999
-    epsilon: float = 0.1
-    evaluation: str = "exact"
-    tol: float = 1e-3
-    max_policy_iterations: int = 100
-    successor_slots: int = 8
-    elbow_cells: int = 1
-    elbow_memory: str = "none"
-    hold_steps: int = 1
-    epsilon_decay: float = 0.0
-    explore_decisions: int = 1
+    gamma: float = real(0.999, gt=0, lt=1)
+    epsilon: float = real(0.1, ge=0, le=1)
+    evaluation: str = choice("exact", ("exact", "iterative"))
+    tol: float = real(1e-3, gt=0)
+    max_policy_iterations: int = integer(100, ge=1, le=MAX_POLICY_ITERATIONS)
+    successor_slots: int = integer(8, ge=1, le=4096)
+    elbow_cells: int = integer(1, ge=1, le=360, note="(1: elbow angle not in the state)")
+    elbow_memory: str = choice("none", ("none", "direction", "last_action"))
+    hold_steps: int = integer(1, ge=1, le=1000)
+    epsilon_decay: float = real(0.0, ge=0)
+    explore_decisions: int = integer(1, ge=1, le=10_000, note="(1: the paper's one-decision exploration)")
 
     def __post_init__(self):
-        if not isinstance(self.gamma, (int, float)) or not (0.0 < self.gamma < 1.0):
-            _fail("learner.gamma", f"must satisfy 0 < gamma < 1, got {self.gamma!r}")
-        if not isinstance(self.epsilon, (int, float)) or not (0.0 <= self.epsilon <= 1.0):
-            _fail("learner.epsilon", f"must lie in [0, 1], got {self.epsilon!r}")
-        _choice("learner.evaluation", self.evaluation, ("exact", "iterative"))
-        _positive("learner.tol", self.tol)
-        if not isinstance(self.max_policy_iterations, int) or self.max_policy_iterations < 1:
-            _fail("learner.max_policy_iterations", f"must be an integer >= 1, got {self.max_policy_iterations!r}")
-        if not isinstance(self.successor_slots, int) or not (1 <= self.successor_slots <= 4096):
-            _fail("learner.successor_slots", f"must be an integer in [1, 4096], got {self.successor_slots!r}")
-        if not isinstance(self.elbow_cells, int) or not (1 <= self.elbow_cells <= 360):
-            _fail("learner.elbow_cells", f"must be an integer in [1, 360] (1: elbow angle not in the state), "
-                  f"got {self.elbow_cells!r}")
-        _choice("learner.elbow_memory", self.elbow_memory, ("none", "direction", "last_action"))
-        if not isinstance(self.hold_steps, int) or not (1 <= self.hold_steps <= 1000):
-            _fail("learner.hold_steps", f"must be an integer in [1, 1000], got {self.hold_steps!r}")
-        if not isinstance(self.epsilon_decay, (int, float)) or not (0.0 <= self.epsilon_decay < math.inf):
-            _fail("learner.epsilon_decay", f"must be a number >= 0, got {self.epsilon_decay!r}")
-        if not isinstance(self.explore_decisions, int) or not (1 <= self.explore_decisions <= 10_000):
-            _fail("learner.explore_decisions", f"must be an integer in [1, 10000] (1: the paper's one-decision "
-                  f"exploration), got {self.explore_decisions!r}")
+        validate(self, "learner")
 
     @property
     def is_paper_learner(self) -> bool:
@@ -405,29 +387,27 @@ class RunParams:
     kept, sampled every record_every control steps.
     """
 
-    episodes: int = 300
-    episode_seconds: float = 1000.0
-    dt: float = 0.01
-    substeps: int = 1
-    runs: int = 10
-    seed: int = 0
-    record_episodes: tuple[int, ...] = (1, 100, -1)
-    record_every: int = 10
+    episodes: int = integer(300, ge=1, le=MAX_EPISODES)
+    episode_seconds: float = real(1000.0, gt=0)
+    dt: float = real(0.01, gt=0)
+    substeps: int = integer(1, ge=1, le=MAX_SUBSTEPS)
+    runs: int = integer(10, ge=1, le=MAX_RUNS)
+    seed: int = integer(0, ge=0, le=SEED_MAX)
+    record_episodes: tuple[int, ...] = int_list((1, 100, -1), ge=-MAX_EPISODES, le=MAX_EPISODES,
+                                                note="(1-based; negative counts from the end)")
+    record_every: int = integer(10, ge=1, le=MAX_STEPS_PER_EPISODE)
 
     def __post_init__(self):
-        if not isinstance(self.episodes, int) or self.episodes < 1:
-            _fail("run.episodes", f"must be an integer >= 1, got {self.episodes!r}")
-        _positive("run.episode_seconds", self.episode_seconds)
-        _positive("run.dt", self.dt)
-        if not isinstance(self.substeps, int) or self.substeps < 1:
-            _fail("run.substeps", f"must be an integer >= 1, got {self.substeps!r}")
-        if not isinstance(self.runs, int) or self.runs < 1:
-            _fail("run.runs", f"must be an integer >= 1, got {self.runs!r}")
-        if not isinstance(self.seed, int) or self.seed < 0:
-            _fail("run.seed", f"must be an integer >= 0, got {self.seed!r}")
-        if not isinstance(self.record_every, int) or self.record_every < 1:
-            _fail("run.record_every", f"must be an integer >= 1, got {self.record_every!r}")
-        object.__setattr__(self, "record_episodes", tuple(int(e) for e in self.record_episodes))
+        object.__setattr__(self, "record_episodes", tuple(self.record_episodes)
+                           if isinstance(self.record_episodes, (list, tuple)) else self.record_episodes)
+        validate(self, "run")
+        if self.seed + self.runs - 1 > SEED_MAX:
+            _fail("run.seed", f"run.seed + run.runs - 1 must be <= {SEED_MAX:,} (SEED_MAX, the engine's int64 seeds), "
+                  f"got {self.seed} + {self.runs} - 1")
+        steps = self.episode_seconds / self.dt
+        if not steps <= MAX_STEPS_PER_EPISODE:
+            _fail("run.episode_seconds", f"episode_seconds / dt = {steps:.4g} steps per episode; allowed at most "
+                  f"{MAX_STEPS_PER_EPISODE:,} (MAX_STEPS_PER_EPISODE)")
         if self.steps_per_episode < 1:
             _fail("run.episode_seconds", "must be at least one time step dt")
 
@@ -444,14 +424,34 @@ SECTIONS = ("plant", "actuator", "grid", "task", "learner", "run")
 class Config:
     """A whole, validated training configuration."""
 
-    name: str = "ico"
-    description: str = ""
+    name: str = plain_str("ico")
+    description: str = plain_str("")
     plant: Any = field(default_factory=SimPlant)
     actuator: ActuatorParams = field(default_factory=ActuatorParams)
     grid: GridParams = field(default_factory=GridParams)
     task: TaskParams = field(default_factory=TaskParams)
     learner: LearnerParams = field(default_factory=LearnerParams)
     run: RunParams = field(default_factory=RunParams)
+
+    def __post_init__(self):
+        validate(self, "config")
+        ns = self.n_states
+        need = model_bytes(ns, len(self.actuator.actions), self.learner.successor_slots)
+        if ns > MAX_STATES or need > MAX_MODEL_BYTES:
+            le = self.learner
+            blame = ("learner.successor_slots" if ns <= MAX_STATES else "learner.elbow_cells" if le.elbow_cells > 1
+                     else "learner.elbow_memory" if le.elbow_memory != "none" else "grid.dtheta_deg")
+            _fail(blame, f"the grid's {self.grid.n_states - 1:,} cells x elbow_cells {le.elbow_cells} x "
+                  f"elbow_memory {le.elbow_memory!r} give {ns:,} states, whose model arrays need about "
+                  f"{need / 2**20:,.0f} MiB; allowed at most {MAX_STATES:,} states (MAX_STATES) and "
+                  f"{MAX_MODEL_BYTES / 2**20:,.0f} MiB (MAX_MODEL_BYTES)")
+
+    @property
+    def n_states(self) -> int:
+        """States of the learner's encoded space (as :func:`acrolearn.encoder.n_states`), terminal included."""
+        le = self.learner
+        d = {"none": 1, "direction": 2, "last_action": len(self.actuator.actions)}[le.elbow_memory]
+        return (self.grid.n_states - 1) * le.elbow_cells * d + 1
 
     # ---- derived quantities -------------------------------------------------
     @property
@@ -488,6 +488,8 @@ class Config:
 
     @classmethod
     def from_dict(cls, d: dict) -> "Config":
+        if not isinstance(d, dict):
+            _fail("config", "must be a table")
         d = dict(d)
         d.pop("provenance", None)
         unknown = set(d) - set(SECTIONS) - {"name", "description"}
@@ -495,12 +497,13 @@ class Config:
             _fail(sorted(unknown)[0], f"unknown section; allowed: {', '.join(SECTIONS)}")
         kw: dict[str, Any] = {"name": str(d.get("name", "custom")), "description": str(d.get("description", ""))}
         for s in SECTIONS:
-            sec = dict(d.get(s, {}))
+            sec = d.get(s, {})
             if not isinstance(sec, dict):
-                _fail(s, "must be a table")
+                _fail(s, f"must be a table of {s} parameters, got {sec!r}")
+            sec = dict(sec)
             if s == "plant":
                 kind = sec.pop("kind", "sim")
-                if kind not in PLANT_KINDS:
+                if not isinstance(kind, str) or kind not in PLANT_KINDS:
                     _fail("plant.kind", f"must be one of {', '.join(PLANT_KINDS)}; got {kind!r}")
                 klass = PLANT_KINDS[kind]
             else:
@@ -510,7 +513,7 @@ class Config:
             for k in sec:
                 if k not in names:
                     _fail(f"{s}.{k}", f"unknown parameter; allowed in [{s}]: {', '.join(sorted(names))}")
-            sec = {k: _coerce(klass, k, v, s) for k, v in sec.items()}
+            sec = {k: coerce(klass, k, v, s) for k, v in sec.items()}
             try:
                 kw[s] = klass(**sec)
             except TypeError as e:  # pragma: no cover - guarded above
@@ -546,34 +549,6 @@ class Config:
         except tomllib.TOMLDecodeError as e:
             raise ConfigError(f"config: not valid TOML ({e})") from None
         return cls.from_dict(d)
-
-
-def _coerce(klass, name, value, section):
-    """Bring TOML/CLI values to the dataclass field's type, or fail naming the field."""
-    ftype = {f.name: f.type for f in fields(klass)}[name]
-    t = str(ftype)
-    full = f"{section}.{name}"
-    if "tuple" in t:
-        if isinstance(value, str):
-            value = [v.strip() for v in value.split(",") if v.strip()]
-        if not isinstance(value, (list, tuple)):
-            _fail(full, f"must be a list, got {value!r}")
-        return tuple(value)
-    if t in ("float", "<class 'float'>"):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            _fail(full, f"must be a number, got {value!r}")
-        return float(value)
-    if t in ("int", "<class 'int'>"):
-        if isinstance(value, float) and value.is_integer():
-            value = int(value)
-        if isinstance(value, bool) or not isinstance(value, int):
-            _fail(full, f"must be an integer, got {value!r}")
-        return value
-    if t in ("str", "<class 'str'>"):
-        if not isinstance(value, str):
-            _fail(full, f"must be a string, got {value!r}")
-        return value
-    return value
 
 
 def parse_override(text: str) -> tuple[str, Any]:

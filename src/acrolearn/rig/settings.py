@@ -15,7 +15,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from ..config import Config, ConfigError, _coerce, load_preset
+from ..config import Config, ConfigError, load_preset
+from ..domains import SEED_MAX, Limit, choice, coerce, flag, int_list, integer, plain_str, real, table, validate
 
 GYRO_RANGES_DPS = (250, 500, 1000, 2000)
 ACCEL_RANGES_G = (2, 4, 8, 16)
@@ -28,60 +29,44 @@ def _fail(name, msg):
 
 
 def _num(name, v, lo=None, hi=None, lo_open=False):
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(v):
-        _fail(name, f"must be a number, got {v!r}")
+    """A cross-field bound (the field's own domain is already checked)."""
     if lo is not None and (v < lo or (lo_open and v == lo)):
-        _fail(name, f"must be {'>' if lo_open else '>='} {lo}, got {v!r}")
+        _fail(name, f"must be {'>' if lo_open else '>='} {lo:g}, got {v!r}")
     if hi is not None and v > hi:
-        _fail(name, f"must be <= {hi}, got {v!r}")
+        _fail(name, f"must be <= {hi:g}, got {v!r}")
 
 
-def _int(name, v, lo=None, hi=None):
-    if isinstance(v, bool) or not isinstance(v, int):
-        _fail(name, f"must be an integer, got {v!r}")
-    _num(name, v, lo, hi)
-
-
-def _one_of(name, v, allowed):
-    if v not in allowed:
-        _fail(name, f"must be one of {', '.join(str(a) for a in allowed)}; got {v!r}")
+MAX_RETRIES = Limit(10, "MAX_I2C_RETRIES")
+MAX_OVERRUNS = Limit(1_000_000, "MAX_CONSECUTIVE_OVERRUNS")
+MAX_PAIRS = Limit(1_000, "MAX_CALIBRATION_PAIRS")
 
 
 @dataclass(frozen=True)
 class ImuSettings:
-    bus: int = 1
-    address: int = 0x68
-    who_am_i: tuple[int, ...] = (0x68,)
-    gyro_range_dps: int = 1000
-    accel_range_g: int = 4
-    dlpf: int = 3
-    sample_rate_hz: float = 100.0
-    radius: float = 0.07
-    radial_axis: str = "+x"
-    tangential_axis: str = "+y"
-    gyro_axis: str = "+z"
-    i2c_retries: int = 2
+    bus: int = integer(1, ge=0, le=255)
+    address: int = integer(0x68, ge=0x03, le=0x77)
+    who_am_i: tuple[int, ...] = int_list((0x68,), ge=0, le=255, min_len=1, max_len=16)
+    gyro_range_dps: int = choice(1000, GYRO_RANGES_DPS)
+    accel_range_g: int = choice(4, ACCEL_RANGES_G)
+    dlpf: int = integer(3, ge=0, le=6)
+    sample_rate_hz: float = real(100.0, gt=0, le=8000)
+    radius: float = real(0.07, ge=0)
+    radial_axis: str = choice("+x", AXES)
+    tangential_axis: str = choice("+y", AXES)
+    gyro_axis: str = choice("+z", AXES)
+    i2c_retries: int = integer(2, ge=0, le=MAX_RETRIES)
 
     def __post_init__(self):
-        _int("imu.bus", self.bus, 0)
-        _int("imu.address", self.address, 0x03, 0x77)
-        for w in self.who_am_i:
-            _int("imu.who_am_i", w, 0, 255)
-        _one_of("imu.gyro_range_dps", self.gyro_range_dps, GYRO_RANGES_DPS)
-        _one_of("imu.accel_range_g", self.accel_range_g, ACCEL_RANGES_G)
-        _int("imu.dlpf", self.dlpf, 0, 6)
-        _num("imu.sample_rate_hz", self.sample_rate_hz, 0, lo_open=True)
+        if isinstance(self.who_am_i, list):
+            object.__setattr__(self, "who_am_i", tuple(self.who_am_i))
+        validate(self, "imu")
         div = self.base_rate_hz / self.sample_rate_hz - 1
         if abs(div - round(div)) > 1e-9 or not 0 <= round(div) <= 255:
             rates = ", ".join(f"{self.base_rate_hz / (1 + d):g}" for d in (0, 1, 3, 4, 7, 9, 19))
             _fail("imu.sample_rate_hz", f"must be {self.base_rate_hz:g} Hz / (1 + n), n = 0..255 "
                   f"(e.g. {rates}); got {self.sample_rate_hz!r}")
-        _num("imu.radius", self.radius, 0)
-        for n in ("radial_axis", "tangential_axis", "gyro_axis"):
-            _one_of(f"imu.{n}", getattr(self, n), AXES)
         if len({self.radial_axis[1], self.tangential_axis[1], self.gyro_axis[1]}) != 3:
             _fail("imu.radial_axis", "radial, tangential and gyro axes must be three different axes")
-        _int("imu.i2c_retries", self.i2c_retries, 0, 10)
 
     @property
     def base_rate_hz(self) -> float:
@@ -99,30 +84,25 @@ class ImuSettings:
 
 @dataclass(frozen=True)
 class ServoSettings:
-    backend: str = "pigpio"
-    gpio: int = 18
-    pwm_chip: int = 0
-    pwm_channel: int = 0
-    sysfs_root: str = "/sys/class/pwm"
-    frame_us: float = 20000.0
-    pulse_at_u_min_us: float = 500.0
-    pulse_at_u_max_us: float = 2500.0
-    pulse_min_us: float = 500.0
-    pulse_max_us: float = 2500.0
-    u_min_deg: float = 90.0
-    u_max_deg: float = 270.0
-    neutral_deg: float = 180.0
-    speed_dps: float = 333.0
-    accel_limit: float = 250.0
-    angle_step_deg: float = 0.0
+    backend: str = choice("pigpio", SERVO_BACKENDS)
+    gpio: int = integer(18, ge=0, le=53)
+    pwm_chip: int = integer(0, ge=0, le=255)
+    pwm_channel: int = integer(0, ge=0, le=3)
+    sysfs_root: str = plain_str("/sys/class/pwm")
+    frame_us: float = real(20000.0, ge=2500, le=100000)
+    pulse_at_u_min_us: float = real(500.0, ge=100, le=100000)
+    pulse_at_u_max_us: float = real(2500.0, ge=100, le=100000)
+    pulse_min_us: float = real(500.0, ge=100, le=100000)
+    pulse_max_us: float = real(2500.0, ge=100, le=100000)
+    u_min_deg: float = real(90.0, ge=0, le=360)
+    u_max_deg: float = real(270.0, ge=0, le=360)
+    neutral_deg: float = real(180.0, ge=0, le=360)
+    speed_dps: float = real(333.0, gt=0)
+    accel_limit: float = real(250.0, gt=0)
+    angle_step_deg: float = real(0.0, ge=0, le=360, note="(0: the servo's travel in one decision)")
 
     def __post_init__(self):
-        _one_of("servo.backend", self.backend, SERVO_BACKENDS)
-        _int("servo.gpio", self.gpio, 0, 53)
-        _int("servo.pwm_chip", self.pwm_chip, 0)
-        _int("servo.pwm_channel", self.pwm_channel, 0, 3)
-        _num("servo.frame_us", self.frame_us, 2500, 100000)
-        _num("servo.pulse_min_us", self.pulse_min_us, 100)
+        validate(self, "servo")
         _num("servo.pulse_max_us", self.pulse_max_us, self.pulse_min_us, lo_open=True)
         if self.pulse_max_us >= self.frame_us:
             _fail("servo.pulse_max_us", f"must be below servo.frame_us = {self.frame_us:g}")
@@ -130,11 +110,8 @@ class ServoSettings:
             _num(f"servo.{n}", getattr(self, n), self.pulse_min_us, self.pulse_max_us)
         if self.pulse_at_u_min_us == self.pulse_at_u_max_us:
             _fail("servo.pulse_at_u_max_us", "must differ from servo.pulse_at_u_min_us")
-        _num("servo.u_min_deg", self.u_min_deg, 0, 360)
         _num("servo.u_max_deg", self.u_max_deg, self.u_min_deg, 360, lo_open=True)
         _num("servo.neutral_deg", self.neutral_deg, self.u_min_deg, self.u_max_deg)
-        _num("servo.speed_dps", self.speed_dps, 0, lo_open=True)
-        _num("servo.accel_limit", self.accel_limit, 0, lo_open=True)
         _num("servo.angle_step_deg", self.angle_step_deg, 0, self.u_max_deg - self.u_min_deg)
 
     def travel_deg(self, dt: float) -> float:
@@ -151,101 +128,76 @@ class ServoSettings:
 
 @dataclass(frozen=True)
 class EstimationSettings:
-    tau: float = 0.5
-    still_seconds: float = 2.0
-    still_max_std_dps: float = 0.5
-    bias_max_dps: float = 20.0
-    thetadd_tau: float = 0.03
+    tau: float = real(0.5, gt=0)
+    still_seconds: float = real(2.0, gt=0)
+    still_max_std_dps: float = real(0.5, gt=0)
+    bias_max_dps: float = real(20.0, gt=0)
+    thetadd_tau: float = real(0.03, ge=0)
 
     def __post_init__(self):
-        _num("estimation.tau", self.tau, 0, lo_open=True)
-        _num("estimation.still_seconds", self.still_seconds, 0, lo_open=True)
-        _num("estimation.still_max_std_dps", self.still_max_std_dps, 0, lo_open=True)
-        _num("estimation.bias_max_dps", self.bias_max_dps, 0, lo_open=True)
-        _num("estimation.thetadd_tau", self.thetadd_tau, 0)
+        validate(self, "estimation")
 
 
 @dataclass(frozen=True)
 class TwinSettings:
-    seed: int = 1
-    servo_backend: str = "pigpio"
-    imu_bus_error_rate: float = 0.0
-    i2c_read_seconds: float = 0.0004
-    gyro_noise_dps: float = 0.1
-    gyro_bias_dps: float = 1.5
-    gyro_bias_walk_dps: float = 0.02
-    accel_noise: float = 0.05
-    accel_bias: float = 0.05
-    temperature_c: float = 30.0
-    latency_s: float = 0.02
-    physics_dt: float = 0.01
-    start_theta_deg: float = 0.0
+    seed: int = integer(1, ge=0, le=SEED_MAX)
+    servo_backend: str = choice("pigpio", SERVO_BACKENDS)
+    imu_bus_error_rate: float = real(0.0, ge=0, le=1)
+    i2c_read_seconds: float = real(0.0004, ge=0)
+    gyro_noise_dps: float = real(0.1, ge=0)
+    gyro_bias_dps: float = real(1.5)
+    gyro_bias_walk_dps: float = real(0.02, ge=0)
+    accel_noise: float = real(0.05, ge=0)
+    accel_bias: float = real(0.05)
+    temperature_c: float = real(30.0, ge=-40, le=85)
+    latency_s: float = real(0.02, ge=0)
+    physics_dt: float = real(0.01, gt=0, le=0.1)
+    start_theta_deg: float = real(0.0, ge=-180, le=180)
 
     def __post_init__(self):
-        _int("twin.seed", self.seed, 0)
-        _one_of("twin.servo_backend", self.servo_backend, SERVO_BACKENDS)
-        _num("twin.imu_bus_error_rate", self.imu_bus_error_rate, 0, 1)
-        _num("twin.i2c_read_seconds", self.i2c_read_seconds, 0)
-        for n in ("gyro_noise_dps", "gyro_bias_walk_dps", "accel_noise", "latency_s"):
-            _num(f"twin.{n}", getattr(self, n), 0)
-        _num("twin.gyro_bias_dps", self.gyro_bias_dps)
-        _num("twin.accel_bias", self.accel_bias)
-        _num("twin.temperature_c", self.temperature_c, -40, 85)
-        _num("twin.physics_dt", self.physics_dt, 0, 0.1, lo_open=True)
-        _num("twin.start_theta_deg", self.start_theta_deg, -180, 180)
+        validate(self, "twin")
 
 
 @dataclass(frozen=True)
 class RuntimeSettings:
-    max_consecutive_overruns: int = 5
-    max_overrun_fraction: float = 0.05
-    brake_gain: float = 1.0
-    brake_filter_s: float = 0.1
-    brake_rest_energy: float = 0.05
-    brake_rest_rate_dps: float = 1.0
-    brake_rest_seconds: float = 1.0
-    brake_still_max_seconds: float = 20.0
-    brake_max_seconds: float = 60.0
-    settle_seconds: float = 0.5
-    fsync_every_episode: bool = True
+    max_consecutive_overruns: int = integer(5, ge=1, le=MAX_OVERRUNS)
+    max_overrun_fraction: float = real(0.05, ge=0, le=1)
+    brake_gain: float = real(1.0, gt=0)
+    brake_filter_s: float = real(0.1, ge=0)
+    brake_rest_energy: float = real(0.05, gt=0)
+    brake_rest_rate_dps: float = real(1.0, gt=0)
+    brake_rest_seconds: float = real(1.0, ge=0)
+    brake_still_max_seconds: float = real(20.0, ge=0)
+    brake_max_seconds: float = real(60.0, gt=0)
+    settle_seconds: float = real(0.5, ge=0)
+    fsync_every_episode: bool = flag(True)
 
     def __post_init__(self):
-        _int("runtime.max_consecutive_overruns", self.max_consecutive_overruns, 1)
-        _num("runtime.max_overrun_fraction", self.max_overrun_fraction, 0, 1)
-        _num("runtime.brake_gain", self.brake_gain, 0, lo_open=True)
-        _num("runtime.brake_filter_s", self.brake_filter_s, 0)
-        _num("runtime.brake_rest_energy", self.brake_rest_energy, 0, lo_open=True)
-        _num("runtime.brake_rest_rate_dps", self.brake_rest_rate_dps, 0, lo_open=True)
-        _num("runtime.brake_rest_seconds", self.brake_rest_seconds, 0)
-        _num("runtime.brake_still_max_seconds", self.brake_still_max_seconds, 0)
+        validate(self, "runtime")
         _num("runtime.brake_max_seconds", self.brake_max_seconds, self.brake_still_max_seconds, lo_open=True)
-        _num("runtime.settle_seconds", self.settle_seconds, 0)
-        if not isinstance(self.fsync_every_episode, bool):
-            _fail("runtime.fsync_every_episode", f"must be true or false, got {self.fsync_every_episode!r}")
 
 
 @dataclass(frozen=True)
 class CalibrationSettings:
-    seconds: float = 20.0
-    start_deg: float = 40.0
-    min_amplitude_deg: float = 10.0
-    max_amplitude_deg: float = 150.0
-    gyro_saturation: float = 0.95
-    min_pairs: int = 2
+    seconds: float = real(20.0, gt=0, le=3600)
+    start_deg: float = real(40.0, ge=0, le=179)
+    min_amplitude_deg: float = real(10.0, gt=0, le=179)
+    max_amplitude_deg: float = real(150.0, gt=0, le=179)
+    gyro_saturation: float = real(0.95, gt=0, le=1)
+    min_pairs: int = integer(2, ge=1, le=MAX_PAIRS)
 
     def __post_init__(self):
-        _num("calibration.seconds", self.seconds, 0, lo_open=True)
-        _num("calibration.start_deg", self.start_deg, 0, 179)
-        _num("calibration.min_amplitude_deg", self.min_amplitude_deg, 0, lo_open=True)
+        validate(self, "calibration")
         _num("calibration.max_amplitude_deg", self.max_amplitude_deg, self.min_amplitude_deg, 179)
-        _num("calibration.gyro_saturation", self.gyro_saturation, 0, 1, lo_open=True)
-        _int("calibration.min_pairs", self.min_pairs, 1)
 
 
 @dataclass(frozen=True)
 class LearnSettings:
-    preset: str = "ico"
-    set: dict = field(default_factory=dict)
+    preset: str = plain_str("ico")
+    set: dict = table()
+
+    def __post_init__(self):
+        validate(self, "learn")
 
 
 SECTIONS = {"imu": ImuSettings, "servo": ServoSettings, "estimation": EstimationSettings, "twin": TwinSettings,
@@ -307,15 +259,18 @@ def from_dict(d: dict) -> RigSettings:
         for k in sec:
             if k not in names:
                 _fail(f"{s}.{k}", f"unknown setting; allowed in [{s}]: {', '.join(sorted(names))}")
-        kw[s] = klass(**{k: _coerce(klass, k, v, s) for k, v in sec.items()})
-    learn = dict(d.get("learn", {}))
+        kw[s] = klass(**{k: coerce(klass, k, v, s) for k, v in sec.items()})
+    learn = d.get("learn", {})
+    if not isinstance(learn, dict):
+        _fail("learn", f"must be a table (preset, set), got {learn!r}")
+    learn = dict(learn)
     for k in learn:
         if k not in ("preset", "set"):
             _fail(f"learn.{k}", "unknown setting; allowed in [learn]: preset, set")
     if not isinstance(learn.get("preset", "ico"), str):
-        _fail("learn.preset", "must be a preset name")
+        _fail("learn.preset", f"must be a preset name, got {learn['preset']!r}")
     if not isinstance(learn.get("set", {}), dict):
-        _fail("learn.set", "must be a table of section.field = value")
+        _fail("learn.set", f"must be a table of section.field = value, got {learn['set']!r}")
     kw["learn"] = LearnSettings(preset=learn.get("preset", "ico"), set=dict(learn.get("set", {})))
     rs = RigSettings(**kw)
     learn_config(rs)  # validate the training side too

@@ -45,7 +45,7 @@ def test_check_reports_what_to_fix(capsys, tmp_path):
     (["rig", "check", "--set", "imu.gyro_range_dps=300"], "imu.gyro_range_dps: must be one of 250, 500, 1000, 2000"),
     (["rig", "check", "--set", "servo.backend=rpio"], "servo.backend: must be one of pigpio, rpi-hardware-pwm"),
     (["rig", "check", "--set", "imu.nope=1"], "imu.nope: unknown setting"),
-    (["rig", "learn", "--out", "x", "--set", "learn.set.learner.gamma=1.5"], "learner.gamma: must satisfy"),
+    (["rig", "learn", "--out", "x", "--set", "learn.set.learner.gamma=1.5"], "learner.gamma: must be a finite number in (0, 1)"),
     (["rig", "learn", "--out", "x", "--episodes", "0"], "--episodes: must be an integer >= 1"),
     (["rig", "check", "--device", "arduino"], "argument --device: invalid choice"),
     (["rig", "check", "--config", "/nonexistent/rig.toml"], "--config: cannot read"),
@@ -95,7 +95,7 @@ def test_the_main_cli_runs_rig(capsys):
     assert json.loads(capsys.readouterr().out)["ok"]
     assert acrolearn_main(["rig", "check", "--set", "servo.gpio=99"]) == 2
     err = capsys.readouterr().err
-    assert "servo.gpio: must be <= 53" in err and err.count("\n") == 1
+    assert "servo.gpio: must be an integer in [0, 53], got 99" in err and err.count("\n") == 1
 
 
 def test_hooks_into_the_main_parser():

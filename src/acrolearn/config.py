@@ -230,24 +230,20 @@ class ActuatorParams:
     u_min_deg: float = real(90.0, ge=0, le=360)
     u_max_deg: float = real(270.0, ge=0, le=360)
     u_start_deg: float = real(180.0, ge=0, le=360)
-    actions: tuple[str, ...] = str_list(("a1", "a2"), ACTION_NAMES + tuple(ACTION_ALIASES), min_len=1,
-                                        max_len=len(ACTION_NAMES))
+    actions: tuple[str, ...] = str_list(("a1", "a2"), ACTION_NAMES, min_len=1, max_len=len(ACTION_NAMES),
+                                        item_note="(a_idle = a3)")
 
     def __post_init__(self):
+        if isinstance(self.actions, (list, tuple)):
+            object.__setattr__(self, "actions", tuple(ACTION_ALIASES.get(a, a) if isinstance(a, str) else a
+                                                      for a in self.actions))
         validate(self, "actuator")
         if not (0.0 <= self.u_min_deg < self.u_max_deg <= 360.0):
             _fail("actuator.u_min_deg", f"need 0 <= u_min_deg < u_max_deg <= 360, got {self.u_min_deg}, {self.u_max_deg}")
         if not (self.u_min_deg <= self.u_start_deg <= self.u_max_deg):
             _fail("actuator.u_start_deg", f"must lie in [u_min_deg, u_max_deg] = [{self.u_min_deg}, {self.u_max_deg}]")
-        acts = tuple(ACTION_ALIASES.get(a, a) if isinstance(a, str) else a for a in self.actions)
-        if not acts:
-            _fail("actuator.actions", f"needs at least one of {', '.join(ACTION_NAMES)}")
-        for a in acts:
-            if a not in ACTION_NAMES:
-                _fail("actuator.actions", f"must be one of {', '.join(ACTION_NAMES)} (a_idle = a3); got {a!r}")
-        if len(set(acts)) != len(acts):
-            _fail("actuator.actions", f"contains a duplicate: {list(acts)}")
-        object.__setattr__(self, "actions", acts)
+        if len(set(self.actions)) != len(self.actions):
+            _fail("actuator.actions", f"contains a duplicate: {list(self.actions)}")
 
 
 # --------------------------------------------------------------------------- grid

@@ -141,7 +141,7 @@ class Domain:
             if self.kind in ("ints", "strs") and isinstance(v, (tuple, list)) and self.item is not None:
                 for x in v:
                     if not self.item.contains(x):
-                        fail(name, f"every item must be {self.item.describe()}, got {x!r} in {list(v)!r}")
+                        fail(name, f"must be {self.item.describe()} in every item, got {x!r} in {list(v)!r}")
             fail(name, self.message(v))
 
     def coerce(self, name: str, v):
@@ -172,7 +172,7 @@ class Domain:
                     try:
                         x = int(x)
                     except ValueError:
-                        fail(name, f"every item must be {self.item.describe()}, got {x!r}")
+                        fail(name, f"must be {self.item.describe()} in every item, got {x!r}")
                 out.append(self.item.coerce(name, x) if self.item else x)
             return tuple(out)
         return tuple(v)
@@ -280,8 +280,8 @@ def int_list(default, *, ge=None, le=None, min_len=0, max_len=None, nonzero=Fals
     return _field(default, Domain("ints", item=item, min_len=min_len, max_len=max_len, note=note))
 
 
-def str_list(default, choices=(), *, min_len=0, max_len=None, note=""):
-    item = Domain("str", choices=tuple(choices))
+def str_list(default, choices=(), *, min_len=0, max_len=None, note="", item_note=""):
+    item = Domain("str", choices=tuple(choices), note=item_note)
     return _field(default, Domain("strs", item=item, min_len=min_len, max_len=max_len, note=note))
 
 

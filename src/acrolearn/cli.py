@@ -253,12 +253,16 @@ def _print_summary(s):
 
 # ----------------------------------------------------------------------------- study
 def _study_run_args(sp):
-    sp.add_argument("--runs", type=int, default=10, help="runs per configuration (default 10, as the paper)")
+    from .config import RunParams
+    from .domains import WORKERS, arg_type
+
+    sp.add_argument("--runs", type=arg_type((RunParams, "runs")), default=10,
+                    help="runs per configuration (default 10, as the paper)")
     sp.add_argument("--actuator", choices=["paper", "physical"], default="paper")
     sp.add_argument("--db", default="results.duckdb", help="results database (created if missing)")
     sp.add_argument("--backend", choices=["local", "ray"], default="local")
     sp.add_argument("--address", help="Ray cluster address (with --backend ray; default: a local Ray instance)")
-    sp.add_argument("--workers", type=int, help="processes (default: all cores)")
+    sp.add_argument("--workers", type=arg_type(WORKERS), help="processes (default: all cores)")
     sp.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE",
                     help="override a parameter in every configuration (a new configuration)")
     sp.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -552,6 +556,15 @@ def _check_target(cfg, what="--h-target"):
                           f"bottom, outside the grid's range +-{vmax:g} rad/s (allowed: H_d < {vmax**2 / 2 / a:.3g} alpha)")
 
 
+def _check_steps(seconds, cfg, what="--seconds"):
+    """A closed-loop run of ``seconds`` records every step: at most MAX_STEPS_PER_EPISODE of them."""
+    from .config import MAX_STEPS_PER_EPISODE
+
+    if seconds / cfg.run.dt > MAX_STEPS_PER_EPISODE:
+        raise ConfigError(f"{what}: {seconds:g} s at run.dt = {cfg.run.dt:g} s is {seconds / cfg.run.dt:.4g} steps; "
+                          f"allowed at most {MAX_STEPS_PER_EPISODE:,} (MAX_STEPS_PER_EPISODE)")
+
+
 def cmd_simulate(args) -> int:
     import numpy as np
 
@@ -568,6 +581,7 @@ def cmd_simulate(args) -> int:
         _check_target(cfg)
         if args.seconds <= 0:
             raise ConfigError(f"--seconds: must be > 0, got {args.seconds}")
+        _check_steps(args.seconds, cfg)
         if args.h0 < 0:
             raise ConfigError(f"--h0: must be >= 0 (in units of alpha), got {args.h0}")
         if args.controller == "learned":
@@ -627,6 +641,7 @@ def cmd_evaluate(args) -> int:
         if args.set:
             cfg = cfg.with_overrides(_overrides(args.set))
             pol = TabularPolicy(pol.policy, cfg)
+        _check_steps(args.seconds, cfg)
     except ConfigError as e:
         return _err(str(e), 2)
     rows = [evaluate(pol, cfg, args.seconds, np.random.default_rng(s), last_seconds=args.last_seconds)
@@ -659,7 +674,7 @@ def cmd_robustness(args) -> int:
         if args.seeds < 1 or args.seconds <= 0:
             raise ConfigError("--seeds: must be >= 1; --seconds: must be > 0")
         ov = {}
-        if args.train_episodes:
+        if args.train_episodes is not None:
             ov["run.episodes"] = args.train_episodes
         stage = prepare_out(Path(args.out), overwrite=args.overwrite) if args.out else None
         ctrls = default_controllers(args.paper_policy, args.physical_policy, overrides=ov, workers=args.workers)
@@ -747,9 +762,9 @@ def compare_cli(args) -> tuple[int, dict | None]:
     if code is not None:
         return code, None
     ov = {}
-    if args.episodes:
+    if args.episodes is not None:
         ov["run.episodes"] = args.episodes
-    if args.episode_seconds:
+    if args.episode_seconds is not None:
         ov["run.episode_seconds"] = args.episode_seconds
     out = {}
     try:
@@ -819,16 +834,22 @@ def _print_compare(tables):
 
 
 def _compare_args(sp):
+    from .config import RunParams
+    from .domains import SIM_SECONDS, WORKERS, arg_type
+
     sp.add_argument("--actuator", choices=["paper", "physical", "both"], default="paper")
-    sp.add_argument("--runs", type=int, default=3, help="learned policies per level (trained from zero energy)")
-    sp.add_argument("--episodes", type=int, help="training episodes (default: the ICO's 300)")
-    sp.add_argument("--episode-seconds", type=float, help="training episode length (default 1000 s)")
-    sp.add_argument("--starts", type=int, default=5, help="evaluation start phases (seeds 0..N-1)")
-    sp.add_argument("--seconds", type=float, default=300.0, help="length of each evaluation run [s]")
+    sp.add_argument("--runs", type=arg_type((RunParams, "runs")), default=3,
+                    help="learned policies per level (trained from zero energy)")
+    sp.add_argument("--episodes", type=arg_type((RunParams, "episodes")), help="training episodes (default: the ICO's 300)")
+    sp.add_argument("--episode-seconds", type=arg_type((RunParams, "episode_seconds")),
+                    help="training episode length (default 1000 s)")
+    sp.add_argument("--starts", type=arg_type((RunParams, "runs")), default=5,
+                    help="evaluation start phases (seeds 0..N-1)")
+    sp.add_argument("--seconds", type=arg_type(SIM_SECONDS), default=300.0, help="length of each evaluation run [s]")
     sp.add_argument("--out", help="folder for figures and metrics.json")
     sp.add_argument("--overwrite", action="store_true")
     sp.add_argument("--db", help="also record the comparison in this results database")
-    sp.add_argument("--workers", type=int)
+    sp.add_argument("--workers", type=arg_type(WORKERS))
     sp.add_argument("--json", action="store_true")
 
 
@@ -923,6 +944,11 @@ def cmd_export(args) -> int:
 def make_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="acrolearn", description="Learning-based energy control of an Acrobot (Dostal et al.)")
     from . import __version__
+    from .config import ActuatorParams, RunParams, TaskParams
+    from .domains import H0, SIM_SECONDS, WINDOW_SECONDS, WORKERS, arg_type
+
+    runs, episodes, seed = (arg_type((RunParams, k)) for k in ("runs", "episodes", "seed"))
+    workers = arg_type(WORKERS)
 
     p.add_argument("--version", action="version", version=f"acrolearn {__version__}")
     sub = p.add_subparsers(dest="cmd", parser_class=_Parser)
@@ -932,16 +958,17 @@ def make_parser() -> argparse.ArgumentParser:
 
     tr = sub.add_parser("train", help="train the paper's learner on a preset")
     tr.add_argument("--preset", default="ico", help="preset name (see `acrolearn presets`)")
-    tr.add_argument("--runs", type=int, help="independent runs (seeds seed .. seed+runs-1)")
+    tr.add_argument("--runs", type=runs, help="independent runs (seeds seed .. seed+runs-1)")
     tr.add_argument("--out", help="output folder (config.toml, metrics.parquet, models/*.npz)")
     tr.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
     tr.add_argument("--actuator", choices=["paper", "physical"])
-    tr.add_argument("--episodes", type=int)
-    tr.add_argument("--episode-seconds", type=float)
-    tr.add_argument("--seed", type=int)
-    tr.add_argument("--angle-step", type=float, help="elbow angle step per control step [deg]")
+    tr.add_argument("--episodes", type=episodes)
+    tr.add_argument("--episode-seconds", type=arg_type((RunParams, "episode_seconds")))
+    tr.add_argument("--seed", type=seed)
+    tr.add_argument("--angle-step", type=arg_type((ActuatorParams, "angle_step_deg")),
+                    help="elbow angle step per control step [deg]")
     tr.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE", help="override any parameter")
-    tr.add_argument("--workers", type=int, help="processes (default: all cores)")
+    tr.add_argument("--workers", type=workers, help="processes (default: all cores)")
     tr.add_argument("--db", help="also record the runs in this results database (DuckDB)")
     tr.add_argument("--no-greedy", action="store_true",
                     help="skip the greedy evaluation of each run's final policy (600 s, no exploration)")
@@ -977,10 +1004,11 @@ def make_parser() -> argparse.ArgumentParser:
     sm.add_argument("--policy", help="MODEL.npz of a training (for --controller learned)")
     sm.add_argument("--preset", default="ico")
     sm.add_argument("--actuator", choices=["paper", "physical"])
-    sm.add_argument("--h-target", type=float, default=1.3, help="H_d in units of alpha (default 1.3)")
-    sm.add_argument("--h0", type=float, default=0.02, help="start energy in units of alpha")
-    sm.add_argument("--seconds", type=float, default=300.0)
-    sm.add_argument("--seed", type=int, default=0, help="start phase seed")
+    sm.add_argument("--h-target", type=arg_type((TaskParams, "target")), default=1.3,
+                    help="H_d in units of alpha (default 1.3)")
+    sm.add_argument("--h0", type=arg_type(H0), default=0.02, help="start energy in units of alpha")
+    sm.add_argument("--seconds", type=arg_type(SIM_SECONDS), default=300.0)
+    sm.add_argument("--seed", type=seed, default=0, help="start phase seed")
     sm.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE")
     sm.add_argument("--out", help="folder: trajectory.parquet, energy/phase figures, metrics.json")
     sm.add_argument("--overwrite", action="store_true")
@@ -989,9 +1017,10 @@ def make_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser("evaluate", help="greedy evaluation of a learned policy (no exploration)")
     ev.add_argument("--policy", required=True, help="MODEL.npz of a training")
-    ev.add_argument("--seconds", type=float, default=1000.0)
-    ev.add_argument("--last-seconds", type=float, default=300.0, help="the scored window at the end [s]")
-    ev.add_argument("--runs", type=int, default=3, help="start seeds 0..N-1 (theta from the start distribution)")
+    ev.add_argument("--seconds", type=arg_type(SIM_SECONDS), default=1000.0)
+    ev.add_argument("--last-seconds", type=arg_type(WINDOW_SECONDS), default=300.0,
+                    help="the scored window at the end [s]")
+    ev.add_argument("--runs", type=runs, default=3, help="start seeds 0..N-1 (theta from the start distribution)")
     ev.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE", help="evaluate on a changed plant")
     ev.add_argument("--json", action="store_true")
     ev.set_defaults(func=cmd_evaluate)
@@ -1000,14 +1029,14 @@ def make_parser() -> argparse.ArgumentParser:
     rb.add_argument("--perturbation", action="append", help="only these (m2, d1, noise, delay, servo)")
     rb.add_argument("--paper-policy", help="MODEL.npz of the paper's learner (default: train one)")
     rb.add_argument("--physical-policy", help="MODEL.npz of the new learner (default: train one)")
-    rb.add_argument("--train-episodes", type=int, help="episodes when a learner is trained here")
-    rb.add_argument("--seeds", type=int, default=3)
-    rb.add_argument("--seconds", type=float, default=600.0)
-    rb.add_argument("--last-seconds", type=float, default=300.0)
+    rb.add_argument("--train-episodes", type=episodes, help="episodes when a learner is trained here")
+    rb.add_argument("--seeds", type=runs, default=3)
+    rb.add_argument("--seconds", type=arg_type(SIM_SECONDS), default=600.0)
+    rb.add_argument("--last-seconds", type=arg_type(WINDOW_SECONDS), default=300.0)
     rb.add_argument("--out")
     rb.add_argument("--overwrite", action="store_true")
     rb.add_argument("--db")
-    rb.add_argument("--workers", type=int)
+    rb.add_argument("--workers", type=workers)
     rb.add_argument("--json", action="store_true")
     rb.set_defaults(func=cmd_robustness)
 
@@ -1016,7 +1045,7 @@ def make_parser() -> argparse.ArgumentParser:
     tu.add_argument("--actuator", choices=["paper", "physical"], default="paper")
     tu.add_argument("--levels", help="H_d / alpha values to tune for, comma-separated (default 0.75,1.0,1.2, "
                                      "the comparison's; 1.3 is the ICO's target, used by `robustness`)")
-    tu.add_argument("--workers", type=int)
+    tu.add_argument("--workers", type=workers)
     tu.add_argument("--json", action="store_true")
     tu.set_defaults(func=cmd_tune)
 
@@ -1049,17 +1078,17 @@ def make_parser() -> argparse.ArgumentParser:
     rall = rsub.add_parser("all", help="every reproduce command (both actuators), one database, one report")
     rall.add_argument("--db", default="results.duckdb")
     rall.add_argument("--out", default="report")
-    rall.add_argument("--runs", type=int, default=10)
-    rall.add_argument("--workers", type=int)
+    rall.add_argument("--runs", type=runs, default=10)
+    rall.add_argument("--workers", type=workers)
     rall.set_defaults(func=cmd_reproduce_all)
     rro = rsub.add_parser("rotation", help="train rotation control and evaluate it")
-    rro.add_argument("--runs", type=int, default=10)
+    rro.add_argument("--runs", type=runs, default=10)
     rro.add_argument("--actuator", choices=["paper", "physical"], default="paper")
     rro.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE")
     rro.add_argument("--out", help="folder for figures and summary.json")
     rro.add_argument("--overwrite", action="store_true")
     rro.add_argument("--db")
-    rro.add_argument("--workers", type=int)
+    rro.add_argument("--workers", type=workers)
     rro.add_argument("--json", action="store_true")
     rro.set_defaults(func=cmd_reproduce_rotation)
 

@@ -398,7 +398,8 @@ class RunParams:
                            if isinstance(self.record_episodes, (list, tuple)) else self.record_episodes)
         validate(self, "run")
         if self.seed + self.runs - 1 > SEED_MAX:
-            _fail("run.seed", f"run.seed + run.runs - 1 must be <= {SEED_MAX:,} (SEED_MAX, the engine's int64 seeds), "
+            _fail("run.seed", f"run.seed + run.runs - 1 must be <= {SEED_MAX} (SEED_MAX, the largest int64: the "
+                  f"engine's seeds), "
                   f"got {self.seed} + {self.runs} - 1")
         steps = self.episode_seconds / self.dt
         if not steps <= MAX_STEPS_PER_EPISODE:

@@ -39,7 +39,7 @@ class Limit(int):
         return f"{self.name} = {int(self):,}"
 
 
-SEED_MAX = Limit(2**63 - 1, "SEED_MAX (int64)")
+SEED_MAX = Limit(2**63 - 1, "SEED_MAX, the largest int64")
 
 
 def fail(name: str, msg: str):
@@ -49,8 +49,8 @@ def fail(name: str, msg: str):
 
 
 def _num(x) -> str:
-    if isinstance(x, Limit):
-        return f"{int(x):,} ({x.name})"
+    if isinstance(x, int):
+        return f"{int(x)}"
     if isinstance(x, float) and x.is_integer() and abs(x) < 1e15:
         return f"{x:g}"
     return f"{x:g}" if isinstance(x, float) else f"{x}"
@@ -79,12 +79,14 @@ class Domain:
     # ---- text -----------------------------------------------------------------
     def _bounds(self) -> str:
         lo, hi = self.lo, self.hi
+        named = [f"limit {b.name}" for b in (lo, hi) if isinstance(b, Limit)]
+        tail = f" ({', '.join(named)})" if named else ""
         if lo is not None and hi is not None:
-            return f"in {'(' if self.lo_open else '['}{_num(lo)}, {_num(hi)}{')' if self.hi_open else ']'}"
+            return f"in {'(' if self.lo_open else '['}{_num(lo)}, {_num(hi)}{')' if self.hi_open else ']'}{tail}"
         if lo is not None:
-            return f"{'>' if self.lo_open else '>='} {_num(lo)}"
+            return f"{'>' if self.lo_open else '>='} {_num(lo)}{tail}"
         if hi is not None:
-            return f"{'<' if self.hi_open else '<='} {_num(hi)}"
+            return f"{'<' if self.hi_open else '<='} {_num(hi)}{tail}"
         return ""
 
     def describe(self) -> str:
@@ -351,3 +353,12 @@ def arg_type(dom: Domain | tuple, option: str = ""):
     parse.__name__ = dom.kind
     parse.domain = dom  # type: ignore[attr-defined]
     return parse
+
+
+# ---- command-line options that are not config fields ---------------------------------
+MAX_WORKERS = Limit(4096, "MAX_WORKERS")
+MAX_SIM_SECONDS = Limit(100_000, "MAX_SIM_SECONDS")  # a recorded trajectory of 10^7 steps at dt = 10 ms
+WORKERS = Domain("int", lo=1, hi=MAX_WORKERS)
+SIM_SECONDS = Domain("float", lo=0, lo_open=True, hi=MAX_SIM_SECONDS)
+WINDOW_SECONDS = Domain("float", lo=0, hi=MAX_SIM_SECONDS)
+H0 = Domain("float", lo=0, hi=100, note="(in units of alpha; 2 is link 1 at rest at the top)")

@@ -35,6 +35,7 @@ import os
 import re
 import tempfile
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -89,7 +90,7 @@ def load_policy(path) -> tuple[np.ndarray, Config, dict, str]:
         if msg.startswith("policy: "):
             msg = msg[len("policy: "):]
         raise ConfigError(f"MODEL: {msg}") from None
-    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as e:
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as e:
         raise ConfigError(f"MODEL: {path} is not {what} ({type(e).__name__}: {e})") from None
     policy = np.asarray(model.policy)
     ns, na = n_states(cfg), len(cfg.actuator.actions)

@@ -506,12 +506,18 @@ class RigRuntime:
         policy iteration; and the episodes it was learned in (0 when it does not say)."""
         from ..artifacts import load_model
 
+        from ..config import MAX_EPISODES
+
         model, _, meta = load_model(path, expect=self.cfg)
+        done = meta.get("episodes_done", 0)
+        if isinstance(done, bool) or not isinstance(done, int) or not 0 <= done <= MAX_EPISODES:
+            raise ConfigError(f"policy: {path} says episodes_done = {done!r}; allowed an integer in "
+                              f"[0, {MAX_EPISODES:,}] (MAX_EPISODES)")
         if not self.general:
             g = self.cfg.grid
             model.order = solver_order(g.n_theta, g.n_thetad)
             model.border = int(np.argmax(model.order))
-        return model, int(meta.get("episodes_done", 0))
+        return model, done
 
     def header(self, kind: str) -> dict:
         return {"type": "header", "kind": kind, "time_unix": round(time.time(), 3), **provenance(),

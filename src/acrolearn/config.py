@@ -9,6 +9,7 @@ naming the field and what is allowed.
 
 from __future__ import annotations
 
+import functools
 import math
 import tomllib
 from dataclasses import MISSING, dataclass, field, fields
@@ -107,6 +108,14 @@ class PlantParams:
         return self.m1 * self.lc1 * self.g / self.J1
 
 
+def _resolve_checked(plant) -> PlantParams:
+    """``plant.resolve()``; derived parameters that overflow are refused like the given ones."""
+    try:
+        return plant.resolve()
+    except (OverflowError, ZeroDivisionError) as e:
+        _fail("plant", f"the {plant.kind} plant's derived parameters are out of range ({e})")
+
+
 @dataclass(frozen=True)
 class SimPlant:
     """The paper's simulation plant (Section SIMULATION): lc = l, J1 = m1 l1^2, J2 = m2 l2^2."""
@@ -122,7 +131,7 @@ class SimPlant:
 
     def __post_init__(self):
         validate(self, "plant")
-        self.resolve()
+        _resolve_checked(self)
 
     def resolve(self) -> PlantParams:
         return PlantParams(
@@ -162,7 +171,7 @@ class RigPlant:
 
     def __post_init__(self):
         validate(self, "plant")
-        self.resolve()
+        _resolve_checked(self)
 
     def resolve(self) -> PlantParams:
         m1 = 2 * self.m_A + self.m_M + self.m_pi
@@ -194,7 +203,7 @@ class CustomPlant:
 
     def __post_init__(self):
         validate(self, "plant")
-        self.resolve()
+        _resolve_checked(self)
 
     def resolve(self) -> PlantParams:
         d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "kind"}
@@ -564,6 +573,14 @@ def parse_override(text: str) -> tuple[str, Any]:
 
 # --------------------------------------------------------------------------- presets
 def _preset_tables() -> dict[str, tuple[str, dict]]:
+    """Preset name -> (file, table); a fresh copy each call (the files are read once)."""
+    import copy
+
+    return copy.deepcopy(_read_preset_tables())
+
+
+@functools.lru_cache(maxsize=1)
+def _read_preset_tables() -> dict[str, tuple[str, dict]]:
     out: dict[str, tuple[str, dict]] = {}
     root = resources.files("acrolearn") / "presets"
     for entry in sorted(root.iterdir(), key=lambda p: p.name):

@@ -667,6 +667,7 @@ def cmd_robustness(args) -> int:
     from .provenance import provenance
     from .robustness import PERTURBATIONS, default_controllers, figures, run
 
+    stage = None
     try:
         for p in args.perturbation or []:
             if p not in PERTURBATIONS:
@@ -679,6 +680,7 @@ def cmd_robustness(args) -> int:
         stage = prepare_out(Path(args.out), overwrite=args.overwrite) if args.out else None
         ctrls = default_controllers(args.paper_policy, args.physical_policy, overrides=ov, workers=args.workers)
     except (ConfigError, OutputError) as e:
+        _cleanup(stage)
         return _err(str(e), 2)
     store, code = _open_store(args.db, stage)
     if code is not None:

@@ -236,8 +236,8 @@ def option_cases():
         dom: Domain | None = getattr(a.type, "domain", None)
         if dom is None:
             yield pytest.param(path, opt, None, id=f"{cid}-undeclared", marks=pytest.mark.xfail(
-                path[0] == "rig" or path == ("reproduce", "experiment"), reason="rig CLI (src/acrolearn/rig/cli.py) is another engineer's: plain "
-                "int/float option", strict=True))
+                path[0] == "rig" or path == ("reproduce", "experiment"), strict=True,
+                reason="rig CLI (src/acrolearn/rig/cli.py, another engineer's): a plain int/float option"))
             continue
         vals = [(lab, v) for lab, v in dom.outside() if not isinstance(v, list)]
         for lab, v in vals:

@@ -842,7 +842,8 @@ def _compare_args(sp):
     sp.add_argument("--actuator", choices=["paper", "physical", "both"], default="paper")
     sp.add_argument("--runs", type=arg_type((RunParams, "runs")), default=3,
                     help="learned policies per level (trained from zero energy)")
-    sp.add_argument("--episodes", type=arg_type((RunParams, "episodes")), help="training episodes (default: the ICO's 300)")
+    sp.add_argument("--episodes", type=arg_type((RunParams, "episodes")),
+                    help="training episodes (default: the ICO's 300)")
     sp.add_argument("--episode-seconds", type=arg_type((RunParams, "episode_seconds")),
                     help="training episode length (default 1000 s)")
     sp.add_argument("--starts", type=arg_type((RunParams, "runs")), default=5,

@@ -16,8 +16,7 @@ from dataclasses import MISSING, dataclass, field, fields
 from importlib import resources
 from typing import Any
 
-from .domains import (SEED_MAX, Limit, choice, coerce, int_list, integer, plain_str, real, str_list,
-                      validate)
+from .domains import SEED_MAX, Limit, choice, coerce, int_list, integer, plain_str, real, str_list, validate
 
 __all__ = [
     "ConfigError",
@@ -100,7 +99,8 @@ class PlantParams:
     def __post_init__(self):
         validate(self, "plant")
         if not math.isfinite(self.alpha) or self.alpha <= 0:
-            _fail("plant.m1", f"the energy coefficient alpha = m1 lc1 g / J1 must be finite and > 0, got {self.alpha!r}")
+            _fail("plant.m1", f"the energy coefficient alpha = m1 lc1 g / J1 must be finite and > 0, "
+                  f"got {self.alpha!r}")
 
     @property
     def alpha(self) -> float:
@@ -248,7 +248,8 @@ class ActuatorParams:
                                                       for a in self.actions))
         validate(self, "actuator")
         if not (0.0 <= self.u_min_deg < self.u_max_deg <= 360.0):
-            _fail("actuator.u_min_deg", f"need 0 <= u_min_deg < u_max_deg <= 360, got {self.u_min_deg}, {self.u_max_deg}")
+            _fail("actuator.u_min_deg", f"need 0 <= u_min_deg < u_max_deg <= 360, "
+                  f"got {self.u_min_deg}, {self.u_max_deg}")
         if not (self.u_min_deg <= self.u_start_deg <= self.u_max_deg):
             _fail("actuator.u_start_deg", f"must lie in [u_min_deg, u_max_deg] = [{self.u_min_deg}, {self.u_max_deg}]")
         if len(set(self.actions)) != len(self.actions):
@@ -275,10 +276,12 @@ class GridParams:
                   f"{self.thetad_max:g} give {cells + 1:.4g} states; allowed at most {MAX_STATES:,} (MAX_STATES)")
         n = 360.0 / self.dtheta_deg
         if abs(n - round(n)) > 1e-9:
-            _fail("grid.dtheta_deg", f"must divide 360 deg into whole cells (e.g. 5, 8, 10, 12, 20), got {self.dtheta_deg}")
+            _fail("grid.dtheta_deg", f"must divide 360 deg into whole cells (e.g. 5, 8, 10, 12, 20), "
+                  f"got {self.dtheta_deg}")
         m = 2 * self.thetad_max / self.dthetad
         if abs(m - round(m)) > 1e-9:
-            _fail("grid.dthetad", f"must divide 2*thetad_max = {2 * self.thetad_max} rad/s into whole cells, got {self.dthetad}")
+            _fail("grid.dthetad", f"must divide 2*thetad_max = {2 * self.thetad_max} rad/s into whole cells, "
+                  f"got {self.dthetad}")
 
     @property
     def n_theta(self) -> int:
@@ -493,7 +496,7 @@ class Config:
         return out
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Config":
+    def from_dict(cls, d: dict) -> Config:
         if not isinstance(d, dict):
             _fail("config", "must be a table")
         d = dict(d)
@@ -526,7 +529,7 @@ class Config:
                 _fail(s, str(e))
         return cls(**kw)
 
-    def with_overrides(self, overrides: dict[str, Any]) -> "Config":
+    def with_overrides(self, overrides: dict[str, Any]) -> Config:
         """A new config with ``{"section.field": value}`` applied (validated)."""
         d = self.to_dict()
         for key, value in overrides.items():
@@ -549,7 +552,7 @@ class Config:
         return tomli_w.dumps(self.to_dict())
 
     @classmethod
-    def from_toml(cls, text: str) -> "Config":
+    def from_toml(cls, text: str) -> Config:
         try:
             d = tomllib.loads(text)
         except tomllib.TOMLDecodeError as e:

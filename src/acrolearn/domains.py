@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import argparse
 import math
-from dataclasses import MISSING, dataclass, field, fields
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 __all__ = ["Domain", "Limit", "real", "integer", "choice", "flag", "int_list", "str_list", "table", "domain_of",
@@ -306,13 +306,6 @@ def domain_of(klass, name: str) -> Domain | None:
 def domains(klass) -> dict[str, Domain]:
     """Field name -> domain of every field of ``klass`` that declares one."""
     return {f.name: f.metadata["domain"] for f in fields(klass) if "domain" in f.metadata}
-
-
-def default_of(klass, name: str):
-    for f in fields(klass):
-        if f.name == name:
-            return f.default_factory() if f.default is MISSING else f.default
-    raise KeyError(name)
 
 
 def validate(obj, section: str):

@@ -222,7 +222,7 @@ class RigSettings:
         out["learn"] = {"preset": self.learn.preset, "set": dict(self.learn.set)}
         return out
 
-    def with_overrides(self, over: dict[str, Any]) -> "RigSettings":
+    def with_overrides(self, over: dict[str, Any]) -> RigSettings:
         """``{"section.field": value}`` applied (``learn.set.X.Y`` sets a training override)."""
         d = self.to_dict()
         for key, value in over.items():

@@ -405,11 +405,12 @@ def _commands(model: Path, tmp: Path, trained: Path):
         "robustness": ["robustness", "--paper-policy", str(model), "--physical-policy", str(model), "--seeds", "1",
                        "--seconds", "5", "--out", str(tmp / "rob")],
         "report": ["report", "--run", str(tmp / "run"), "--out", str(tmp / "rep")],
+        "rig run": ["rig", "run", "--policy", str(model), "--seconds", "2", "--out", str(tmp / "rr")],
     }
 
 
 @pytest.mark.parametrize("corruption", list(CORRUPTIONS))
-@pytest.mark.parametrize("command", ["evaluate", "simulate", "export", "robustness", "report"])
+@pytest.mark.parametrize("command", ["evaluate", "simulate", "export", "robustness", "report", "rig run"])
 def test_corrupt_model_files_are_refused(command, corruption, trained, tmp_path, capsys):
     if command == "report" and corruption == "directory":
         pytest.skip("report --run reads models/run-NNN.npz only where it is a file (a figure is left out)")
@@ -439,23 +440,18 @@ def test_a_sound_model_still_loads(trained):
     assert model.policy.shape == (1441,)
 
 
-def test_rig_runtime_refuses_a_bad_episode_count(trained, tmp_path):
-    from acrolearn.rig.runtime import RigRuntime
-    from acrolearn.rig.settings import learn_config, load_settings
-
-    rs = load_settings()
-    cfg = learn_config(rs)
-    src = None
-    # a model of the rig's own learn config, then its episode count spoiled
+def test_rig_runtime_refuses_a_bad_episode_count(tmp_path, capsys):
     from acrolearn.artifacts import save_model
     from acrolearn.learner import TabularModel
 
+    cfg = RS.learn_config(RS.load_settings())
     m = TabularModel(cfg.n_states, len(cfg.actuator.actions))
+    good = tmp_path / "model.npz"
+    save_model(good, m, cfg, {"episodes_done": 3})
+    assert main(["rig", "run", "--policy", str(good), "--seconds", "0.5", "--out", str(tmp_path / "ok")]) == 0
+    capsys.readouterr()
+    shutil.rmtree(tmp_path / "ok")
     for bad in ("x", -1, 10**12, True):
-        p = tmp_path / f"m-{bad}.npz"
-        save_model(p, m, cfg, {"episodes_done": bad})
-        rt = RigRuntime.__new__(RigRuntime)
-        rt.cfg, rt.general = cfg, not cfg.learner.is_paper_learner
-        with pytest.raises(C.ConfigError, match="episodes_done"):
-            rt.load_model(p)
-    assert src is None
+        save_model(good, m, cfg, {"episodes_done": bad})
+        code = main(["rig", "run", "--policy", str(good), "--seconds", "0.5", "--out", str(tmp_path / "r")])
+        assert_refused(code, capsys, tmp_path, "episodes_done")

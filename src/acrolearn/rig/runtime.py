@@ -505,7 +505,6 @@ class RigRuntime:
         """A model file that must fit this runtime's config (grid, actions, encoder), ready for
         policy iteration; and the episodes it was learned in (0 when it does not say)."""
         from ..artifacts import load_model
-
         from ..config import MAX_EPISODES
 
         model, _, meta = load_model(path, expect=self.cfg)

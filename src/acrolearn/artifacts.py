@@ -1,21 +1,19 @@
 """Plain, standard artifacts of a training: TOML config, Parquet metrics, npz models.
 
 Every artifact records the acrolearn version, the git commit and the config it came
-from.  A training's output folder is written into a temporary folder beside it and
-renamed into place when complete, so an interrupted or failed write leaves nothing
-half-written.
+from.  A training's output folder is written into a staging folder beside it and
+renamed into place when complete (:func:`acrolearn.outputs.staged_output`), so an
+interrupted or failed write leaves nothing half-written.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from . import outputs as _outputs
 from .config import Config, ConfigError
 from .encoder import n_states as encoded_states
 from .engine import EPISODE_COLUMNS, REC_FIELDS, RunResult
@@ -25,8 +23,7 @@ from .provenance import provenance
 MODEL_FORMAT = "acrolearn-tabular-model/1"
 
 
-class OutputError(ValueError):
-    """An output location cannot be used (bad input: exit code 2)."""
+OutputError = _outputs.OutputError  # an output location cannot be used (bad input: exit code 2)
 
 
 def config_toml_with_provenance(cfg: Config) -> str:
@@ -36,28 +33,20 @@ def config_toml_with_provenance(cfg: Config) -> str:
     return tomli_w.dumps(d)
 
 
-def prepare_out(out: Path, overwrite: bool = False) -> Path:
-    """Check that ``out`` can be written, before any work: returns a fresh staging folder."""
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"--out: {out} exists and is not a directory")
-    if out.exists() and any(out.iterdir()) and not overwrite:
-        raise OutputError(f"--out: {out} is not empty (choose another folder or pass --overwrite)")
-    parent = out.resolve().parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
-    except OSError as e:
-        raise OutputError(f"--out: cannot write to {parent} ({e.strerror or e})") from None
-    return stage
+def finish_out(stage: Path, out: Path, command: str = "?"):
+    """Move a complete staging folder into place (for callers not yet on
+    :func:`acrolearn.outputs.staged_output`).
 
-
-def finish_out(stage: Path, out: Path):
-    """Move the complete staging folder into place."""
+    ``out`` is replaced only when it is missing, empty or a folder that acrolearn wrote
+    (see :func:`acrolearn.outputs.check_target`); anything else raises
+    :class:`OutputError` and is left untouched.  The staging folder gets a manifest and
+    normal permissions first.
+    """
     out = Path(out)
-    if out.exists():
-        shutil.rmtree(out)
-    os.replace(stage, out)
+    _outputs.check_target(out, overwrite=True)
+    _outputs.write_manifest(stage, command)
+    _outputs._set_permissions(stage)
+    _outputs._move_into_place(Path(stage), out.resolve())
 
 
 def model_meta(cfg: Config) -> dict:

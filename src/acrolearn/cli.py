@@ -33,6 +33,53 @@ def _err(msg: str, code: int) -> int:
     return code
 
 
+class Terminated(SystemExit):
+    """Raised in the main thread by SIGTERM (see :func:`main`): like Ctrl-C it unwinds every
+    ``with`` block, so staging folders are removed; ``except Exception`` does not catch it."""
+
+    def __init__(self):
+        super().__init__(143)
+
+
+STOPPED = (KeyboardInterrupt, Terminated)
+
+
+def _stopped(e: BaseException, saved: str) -> int:
+    """One line for Ctrl-C (exit 130) or SIGTERM (exit 143), saying what was saved."""
+    if isinstance(e, Terminated):
+        return _err(f"terminated; {saved}", 143)
+    return _err(f"interrupted; {saved}", 130)
+
+
+def _first_line(e: BaseException) -> str:
+    if isinstance(e, OSError) and e.strerror:
+        return e.strerror
+    text = str(e).strip()
+    return text.splitlines()[0] if text else type(e).__name__
+
+
+def _staged(out, command: str, *, overwrite: bool = False, option: str = "--out", protect=(),
+            config_toml: str | None = None, extra: dict | None = None, state: dict | None = None):
+    """:func:`acrolearn.outputs.staged_output` for ``out`` (checked before, with
+    :func:`_check_out`), or a context that yields None when ``out`` is not given."""
+    import contextlib
+
+    from .outputs import staged_output
+
+    if out is None:
+        return contextlib.nullcontext(None)
+    return staged_output(out, command, overwrite=overwrite, option=option, protect=protect, config_toml=config_toml,
+                         extra=extra, checked=True, state=state)
+
+
+def _check_out(out, *, overwrite: bool = False, option: str = "--out", protect=()):
+    """Check ``out`` before any work (:func:`acrolearn.outputs.check_target`); OutputError if unusable."""
+    from .outputs import check_target
+
+    if out is not None:
+        check_target(Path(out), option=option, overwrite=overwrite, protect=protect)
+
+
 # ----------------------------------------------------------------------------- presets
 def cmd_presets(args) -> int:
     from rich.console import Console
@@ -75,8 +122,9 @@ def build_config(args):
 def cmd_train(args) -> int:
     from .analysis import summarize
     from .encoder import n_states as encoded_states
-    from .artifacts import OutputError, finish_out, prepare_out, write_run_dir
     from .engine import default_workers
+    from .outputs import OutputError
+    from .store import StoreRuntimeError
 
     try:
         cfg = build_config(args)
@@ -84,31 +132,61 @@ def cmd_train(args) -> int:
         return _err(str(e), 2)
     if args.workers is not None and args.workers < 1:
         return _err(f"--workers: must be >= 1, got {args.workers}", 2)
-    stage = None
-    if args.out is not None:
-        try:
-            stage = prepare_out(Path(args.out), overwrite=args.overwrite)
-        except OutputError as e:
-            return _err(str(e), 2)
-    store, code = _open_store(args.db, stage)
+    protect = [args.db]
+    try:
+        _check_out(args.out, overwrite=args.overwrite, protect=protect)  # before training
+    except OutputError as e:
+        return _err(str(e), 2)
+    store, code = _open_store(args.db)
     if code is not None:
         return code
     workers = args.workers or default_workers()
     total = cfg.run.runs * cfg.run.episodes
-    t0 = time.perf_counter()
+    saved, state = [], {}
+
+    def what_saved():
+        parts = [f"{len(saved)} of {cfg.run.runs} runs saved in {args.db}"] if saved else []
+        if args.out is not None:
+            parts.append(f"{args.out} written" if state.get("written") else f"--out {args.out} not written")
+        return ", ".join(parts) if saved or state.get("written") else "nothing written"
+
     try:
-        results = _train_with_progress(cfg, workers, total, quiet=args.quiet)
-    except KeyboardInterrupt:
-        _cleanup(stage)
+        with _staged(args.out, "train", overwrite=args.overwrite, protect=protect, config_toml=cfg.to_toml(),
+                     state=state) as stage:
+            t0 = time.perf_counter()
+            results = _train_with_progress(cfg, workers, total, quiet=args.quiet)
+            summary = _train_summary(args, cfg, results, time.perf_counter() - t0, workers, encoded_states, summarize)
+            if store is not None:
+                with store:
+                    members = [(cfg.name, cfg)]
+                    store.register_study("train", cfg.actuator.model, "Single trainings (acrolearn train --db)",
+                                         cfg.run.runs, members + _train_members(store, cfg))
+                    for r in results:
+                        summary["config_id"] = store.write_run(cfg, r, backend="local", replace=True)
+                        saved.append(r.run)
+            if stage is not None:
+                from .artifacts import write_run_dir
+
+                write_run_dir(stage, cfg, results, summary)
+    except STOPPED as e:
+        return _stopped(e, what_saved())
+    except OutputError as e:  # the target changed while training
+        return _err(f"{e} ({what_saved()})", 2)
+    except StoreRuntimeError as e:
+        return _err(f"{e}; {what_saved()}", 1)
+    except OSError as e:  # disk full, file-size limit
+        return _err(f"writing {args.out} failed: {_first_line(e)}; {what_saved()}", 1)
+    finally:
         if store is not None:
             store.close()
-        return _err("interrupted; nothing written", 1)
-    except Exception as e:  # pragma: no cover - run-time failure
-        _cleanup(stage)
-        if store is not None:
-            store.close()
-        return _err(f"training failed: {e}", 1)
-    wall = time.perf_counter() - t0
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        _print_summary(summary)
+    return 0
+
+
+def _train_summary(args, cfg, results, wall, workers, encoded_states, summarize) -> dict:
     import numpy as np
 
     lcs = np.array([r.episodes["mean_reward"] for r in results])
@@ -148,34 +226,10 @@ def cmd_train(args) -> int:
         summary["greedy_score_std"] = float(np.std(summary["greedy_score_per_run"]))
         summary["greedy_rms_mean"] = float(np.mean([x["rms"] for x in g]))
         summary["greedy_window_s"] = [g_sec / 2, g_sec]
-    if store is not None:
-        from .store import StoreRuntimeError
-
-        try:
-            with store:
-                members = [(cfg.name, cfg)]
-                store.register_study("train", cfg.actuator.model, "Single trainings (acrolearn train --db)",
-                                     cfg.run.runs, members + _train_members(store, cfg))
-                for r in results:
-                    summary["config_id"] = store.write_run(cfg, r, backend="local", replace=True)
-        except StoreRuntimeError as e:
-            _cleanup(stage)
-            return _err(str(e), 1)
-    if stage is not None:
-        try:
-            write_run_dir(stage, cfg, results, summary)
-            finish_out(stage, Path(args.out))
-        except OSError as e:
-            _cleanup(stage)
-            return _err(f"writing {args.out} failed: {e.strerror or e}; nothing written", 1)
-    if args.json:
-        print(json.dumps(summary))
-    else:
-        _print_summary(summary)
-    return 0
+    return summary
 
 
-def _open_store(db, stage=None):
+def _open_store(db):
     """Open ``--db`` for writing: ``(store, None)``, or ``(None, exit code)`` after one line."""
     from .store import Store, StoreInputError, StoreRuntimeError
 
@@ -184,7 +238,6 @@ def _open_store(db, stage=None):
     try:
         return Store(db), None
     except (StoreInputError, StoreRuntimeError) as e:
-        _cleanup(stage)
         return None, _err(str(e), 2 if isinstance(e, StoreInputError) else 1)
 
 
@@ -195,13 +248,6 @@ def _train_members(store, cfg):
         if label != cfg.name:
             out.append((label, store.config(cid)))
     return out
-
-
-def _cleanup(stage):
-    import shutil
-
-    if stage is not None:
-        shutil.rmtree(stage, ignore_errors=True)
 
 
 def _train_with_progress(cfg, workers, total, quiet=False):
@@ -335,8 +381,8 @@ def run_studies_cli(names, args, title=None) -> tuple[int, dict | None]:
             else:
                 stats = _execute_with_progress(store, pl, args, workers, title or ", ".join(names))
             summary = _study_summary(store, names, args.actuator, pl, stats, time.perf_counter() - t0, workers)
-    except KeyboardInterrupt:
-        return _err(f"interrupted; every finished run is saved in {args.db}; run the same command to finish", 130), None
+    except STOPPED as e:
+        return _stopped(e, f"every finished run is saved in {args.db}; run the same command to finish"), None
     except StoreRuntimeError as e:
         return _err(f"{e}; every run finished before is saved; run the same command to finish", 1), None
     except BackendError as e:
@@ -450,84 +496,92 @@ def _print_status(name, actuator, rows):
 
 
 def cmd_study_export(args) -> int:
-    import shutil
-
+    from .outputs import OutputError
     from .store import StoreInputError, StoreRuntimeError
 
     try:
         names = _study_names(args.name)
-        out = Path(args.parquet)
-        if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not args.overwrite)):
-            return _err(f"--parquet: {out} exists and is not an empty folder (pass --overwrite)", 2)
+        _check_out(args.parquet, overwrite=args.overwrite, option="--parquet", protect=[args.db])
         store = _open_read(args.db)
-    except (ConfigError, StoreInputError) as e:
+    except (ConfigError, StoreInputError, OutputError) as e:
         return _err(str(e), 2)
     except StoreRuntimeError as e:
         return _err(str(e), 1)
-    import tempfile
-
-    try:
-        out.resolve().parent.mkdir(parents=True, exist_ok=True)
-        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.resolve().parent))
-    except OSError as e:
-        store.close()
-        return _err(f"--parquet: cannot write to {out} ({e.strerror or e})", 2)
+    out = Path(args.parquet)
     try:
         with store:
             for n in names:
                 if not store.study_members(n, args.actuator):
-                    shutil.rmtree(stage, ignore_errors=True)
                     return _err(f"study: {n!r} ({args.actuator}) is not in {args.db}; run `acrolearn study run {n}`", 2)
-                store.export_parquet(n, args.actuator, stage / n if len(names) > 1 else stage)
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(stage, out)
+            with _staged(out, "study export", overwrite=args.overwrite, option="--parquet", protect=[args.db],
+                         extra={"study": args.name, "actuator": args.actuator, "db": str(args.db)}) as stage:
+                for n in names:
+                    store.export_parquet(n, args.actuator, stage / n if len(names) > 1 else stage)
+    except STOPPED as e:
+        return _stopped(e, f"--parquet {out} not written")
+    except OutputError as e:
+        return _err(str(e), 2)
     except StoreRuntimeError as e:
-        shutil.rmtree(stage, ignore_errors=True)
-        return _err(str(e), 1)
+        return _err(f"{e}; --parquet {out} not written", 1)
+    except OSError as e:
+        return _err(f"--parquet: writing {out} failed: {_first_line(e)}; nothing written", 1)
     print(f"wrote {', '.join(sorted(p.name for p in out.rglob('*.parquet')))} to {out}")
     return 0
 
 
 # ----------------------------------------------------------------------------- report
 def cmd_report(args) -> int:
+    from .outputs import OutputError
     from .report import ReportInputError, build_db_report, build_run_report
     from .store import StoreInputError, StoreRuntimeError
 
     if (args.db is None) == (args.run is None):
         return _err("report: give exactly one of --db FILE or --run DIR", 2)
     try:
+        _check_out(args.out, overwrite=args.overwrite, protect=[args.db, args.run])
         if args.run is not None:
-            path = build_run_report(Path(args.run), Path(args.out))
+            path = build_run_report(Path(args.run), Path(args.out), overwrite=args.overwrite)
         else:
             with _open_read(args.db) as store:
-                path = build_db_report(store, Path(args.out), [args.actuator] if args.actuator else None)
-    except (ReportInputError, StoreInputError, ConfigError) as e:
+                path = build_db_report(store, Path(args.out), [args.actuator] if args.actuator else None,
+                                       overwrite=args.overwrite)
+    except STOPPED as e:
+        return _stopped(e, f"the report was not written ({args.out} is as it was)")
+    except (ReportInputError, StoreInputError, ConfigError, OutputError) as e:
         return _err(str(e), 2)
     except StoreRuntimeError as e:
         return _err(str(e), 1)
     except OSError as e:
-        return _err(f"writing {args.out} failed: {e.strerror or e}; nothing written", 1)
+        return _err(f"writing {args.out} failed: {_first_line(e)}; nothing written", 1)
     print(f"report written to {path}")
     return 0
 
 
 def cmd_reproduce(args) -> int:
+    from .outputs import OutputError
     from .report import ReportInputError, build_db_report
     from .store import StoreInputError, StoreRuntimeError
     from .studies import list_studies
 
+    try:
+        _check_out(args.out, overwrite=args.overwrite, protect=[args.db])  # before the studies
+    except OutputError as e:
+        return _err(str(e), 2)
     names = list(list_studies(paper_only=True))
     code, summary = run_studies_cli(names, args, title="simulation study")
     if code:
         return code
     try:
         with _open_read(args.db) as store:
-            path = build_db_report(store, Path(args.out), [args.actuator])
-    except (ReportInputError, StoreInputError) as e:
+            path = build_db_report(store, Path(args.out), [args.actuator], overwrite=args.overwrite,
+                                   command="reproduce simulation")
+    except STOPPED as e:
+        return _stopped(e, f"every run is saved in {args.db}; the report was not written "
+                           f"(`acrolearn report --db {args.db}` writes it)")
+    except (ReportInputError, StoreInputError, OutputError) as e:
         return _err(str(e), 2)
     except (StoreRuntimeError, OSError) as e:
-        return _err(f"report: {e}", 1)
+        return _err(f"report: {_first_line(e)}; every run is saved in {args.db}, the report was not written", 1)
     summary["report"] = str(path)
     if args.json:
         print(json.dumps(summary))
@@ -555,9 +609,9 @@ def _check_target(cfg, what="--h-target"):
 def cmd_simulate(args) -> int:
     import numpy as np
 
-    from .artifacts import OutputError, finish_out, prepare_out, write_parquet
     from .compare import load_gains, make_controller
-    from .controllers import TabularPolicy, metrics, orbit_period, simulate, target_trajectory
+    from .controllers import TabularPolicy, metrics, simulate
+    from .outputs import OutputError
 
     try:
         ov = _overrides(args.set)
@@ -577,41 +631,56 @@ def cmd_simulate(args) -> int:
         else:
             gains = load_gains(cfg.actuator.model)
             ctrl = make_controller(args.controller, gains[args.controller])
-        stage = prepare_out(Path(args.out), overwrite=args.overwrite) if args.out else None
+        _check_out(args.out, overwrite=args.overwrite, protect=[args.policy])
     except (ConfigError, OutputError) as e:
         return _err(str(e), 2)
     a = cfg.energy_coefficient
-    rng = np.random.default_rng(args.seed)
-    tr = simulate(ctrl, cfg, args.seconds, h0=args.h0 * a, rng=rng)
-    m = metrics(tr, cfg.target_value, a, args.seconds / 2)
-    summary = {"controller": args.controller, "actuator": cfg.actuator.model, "h_target_over_alpha": args.h_target,
-               "h0_over_alpha": args.h0, "seconds": args.seconds, "seed": args.seed, **m}
-    if stage is not None:
-        from . import plots
-        from .artifacts import config_toml_with_provenance
-        from .provenance import provenance
-
-        try:
-            (stage / "config.toml").write_text(config_toml_with_provenance(cfg))
-            write_parquet(stage / "trajectory.parquet", tr, cfg)
-            meta = {"config_toml": cfg.to_toml(), "controller": args.controller}
-            plots.save_figure(plots.controller_energy({args.controller: tr}, cfg.target_value, a,
-                                                      title=f"{args.controller}: H_d = {args.h_target} α"),
-                              stage / "energy", meta)
-            T = orbit_period(cfg.target_value, a)
-            orbit = target_trajectory(np.linspace(0, T, 400), cfg.target_value, a)
-            plots.save_figure(plots.phase_portrait({args.controller: tr}, orbit, last_seconds=min(50, args.seconds)),
-                              stage / "phase", meta)
-            (stage / "metrics.json").write_text(json.dumps({**provenance(), **summary}, indent=2) + "\n")
-            finish_out(stage, Path(args.out))
-        except OSError as e:
-            _cleanup(stage)
-            return _err(f"writing {args.out} failed: {e.strerror or e}; nothing written", 1)
+    state = {}
+    try:
+        with _staged(args.out, "simulate", overwrite=args.overwrite, protect=[args.policy],
+                     config_toml=cfg.to_toml(), state=state) as stage:
+            rng = np.random.default_rng(args.seed)
+            tr = simulate(ctrl, cfg, args.seconds, h0=args.h0 * a, rng=rng)
+            m = metrics(tr, cfg.target_value, a, args.seconds / 2)
+            summary = {"controller": args.controller, "actuator": cfg.actuator.model,
+                       "h_target_over_alpha": args.h_target, "h0_over_alpha": args.h0, "seconds": args.seconds,
+                       "seed": args.seed, **m}
+            if stage is not None:
+                _write_simulation(stage, args, cfg, tr, summary)
+    except STOPPED as e:
+        return _stopped(e, f"{args.out} written" if state.get("written") else "nothing written")
+    except OutputError as e:
+        return _err(str(e), 2)
+    except OSError as e:
+        return _err(f"writing {args.out} failed: {_first_line(e)}; nothing written", 1)
     if args.json:
         print(json.dumps(summary))
     else:
         print(", ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}" for k, v in summary.items()))
     return 0
+
+
+def _write_simulation(stage, args, cfg, tr, summary):
+    """config.toml, trajectory.parquet, energy and phase figures, metrics.json of `simulate --out`."""
+    import numpy as np
+
+    from . import plots
+    from .artifacts import config_toml_with_provenance, write_parquet
+    from .controllers import orbit_period, target_trajectory
+    from .provenance import provenance
+
+    a = cfg.energy_coefficient
+    (stage / "config.toml").write_text(config_toml_with_provenance(cfg))
+    write_parquet(stage / "trajectory.parquet", tr, cfg)
+    meta = {"config_toml": cfg.to_toml(), "controller": args.controller}
+    plots.save_figure(plots.controller_energy({args.controller: tr}, cfg.target_value, a,
+                                              title=f"{args.controller}: H_d = {args.h_target} α"),
+                      stage / "energy", meta)
+    T = orbit_period(cfg.target_value, a)
+    orbit = target_trajectory(np.linspace(0, T, 400), cfg.target_value, a)
+    plots.save_figure(plots.phase_portrait({args.controller: tr}, orbit, last_seconds=min(50, args.seconds)),
+                      stage / "phase", meta)
+    (stage / "metrics.json").write_text(json.dumps({**provenance(), **summary}, indent=2) + "\n")
 
 
 def cmd_evaluate(args) -> int:
@@ -648,10 +717,12 @@ def cmd_evaluate(args) -> int:
 
 
 def cmd_robustness(args) -> int:
-    from .artifacts import OutputError, finish_out, prepare_out
+    from .outputs import OutputError
     from .provenance import provenance
     from .robustness import PERTURBATIONS, default_controllers, figures, run
+    from .store import StoreRuntimeError
 
+    protect = [args.db, args.paper_policy, args.physical_policy]
     try:
         for p in args.perturbation or []:
             if p not in PERTURBATIONS:
@@ -661,29 +732,49 @@ def cmd_robustness(args) -> int:
         ov = {}
         if args.train_episodes:
             ov["run.episodes"] = args.train_episodes
-        stage = prepare_out(Path(args.out), overwrite=args.overwrite) if args.out else None
-        ctrls = default_controllers(args.paper_policy, args.physical_policy, overrides=ov, workers=args.workers)
+        _check_out(args.out, overwrite=args.overwrite, protect=protect)  # before training the learners
     except (ConfigError, OutputError) as e:
         return _err(str(e), 2)
-    store, code = _open_store(args.db, stage)
-    if code is not None:
-        return code
-    res = run(ctrls, args.perturbation, seeds=args.seeds, seconds=args.seconds,
-              last_seconds=min(args.last_seconds, args.seconds), workers=args.workers)
-    summary = {**provenance(), "seeds": args.seeds, "seconds": args.seconds, "last_seconds": res["last_seconds"],
-               "scores": res["scores"]}
+    saved, state = [], {}
+
+    def what_saved():
+        parts = [f"the robustness rows are saved in {args.db}"] if saved else []
+        if args.out is not None:
+            parts.append(f"{args.out} written" if state.get("written") else f"--out {args.out} not written")
+        return ", ".join(parts) if saved or state.get("written") else "nothing written"
+
+    store = None
     try:
+        ctrls = default_controllers(args.paper_policy, args.physical_policy, overrides=ov, workers=args.workers)
+        store, code = _open_store(args.db)
+        if code is not None:
+            return code
+        with _staged(args.out, "robustness", overwrite=args.overwrite, protect=protect, state=state) as stage:
+            res = run(ctrls, args.perturbation, seeds=args.seeds, seconds=args.seconds,
+                      last_seconds=min(args.last_seconds, args.seconds), workers=args.workers)
+            summary = {**provenance(), "seeds": args.seeds, "seconds": args.seconds,
+                       "last_seconds": res["last_seconds"], "scores": res["scores"]}
+            if store is not None:
+                with store:
+                    store.write_robustness(res)
+                    saved.append(True)
+            if stage is not None:
+                summary["figures"] = figures(res, stage)
+                (stage / "robustness.json").write_text(json.dumps({**summary, "std": res["std"], "rows": res["rows"]},
+                                                                  indent=1) + "\n")
+    except ConfigError as e:
+        return _err(str(e), 2)
+    except STOPPED as e:
+        return _stopped(e, what_saved())
+    except OutputError as e:
+        return _err(f"{e} ({what_saved()})", 2)
+    except StoreRuntimeError as e:
+        return _err(f"{e}; {what_saved()}", 1)
+    except OSError as e:  # disk full, file-size limit
+        return _err(f"writing {args.out} failed: {_first_line(e)}; {what_saved()}", 1)
+    finally:
         if store is not None:
-            with store:
-                store.write_robustness(res)
-        if stage is not None:
-            summary["figures"] = figures(res, stage)
-            (stage / "robustness.json").write_text(json.dumps({**summary, "std": res["std"], "rows": res["rows"]},
-                                                              indent=1) + "\n")
-            finish_out(stage, Path(args.out))
-    except Exception as e:  # disk full, database locked
-        _cleanup(stage)
-        return _err(f"writing results failed: {str(e).splitlines()[0]}", 1)
+            store.close()
     if args.json:
         print(json.dumps(res["scores"]))
     else:
@@ -730,20 +821,19 @@ def compare_cli(args) -> tuple[int, dict | None]:
     import numpy as np
 
     from .compare import figures, metrics_table, run_comparison, train_policies
+    from .outputs import OutputError
+    from .provenance import provenance
     from .store import StoreRuntimeError
 
     acts = ["paper", "physical"] if args.actuator == "both" else [args.actuator]
     if args.runs < 1 or args.starts < 1 or args.seconds <= 0:
         return _err("--runs, --starts: must be >= 1; --seconds: must be > 0", 2), None
-    stage = None
-    if args.out:
-        from .artifacts import OutputError, prepare_out
-
-        try:
-            stage = prepare_out(Path(args.out), overwrite=args.overwrite)
-        except OutputError as e:
-            return _err(str(e), 2), None
-    store, code = _open_store(args.db, stage)
+    command = "reproduce smc" if args.cmd == "reproduce" else "compare smc"
+    try:
+        _check_out(args.out, overwrite=args.overwrite, protect=[args.db])  # before training
+    except OutputError as e:
+        return _err(str(e), 2), None
+    store, code = _open_store(args.db)
     if code is not None:
         return code, None
     ov = {}
@@ -751,42 +841,46 @@ def compare_cli(args) -> tuple[int, dict | None]:
         ov["run.episodes"] = args.episodes
     if args.episode_seconds:
         ov["run.episode_seconds"] = args.episode_seconds
-    out = {}
+    out, saved, state = {}, [], {}
+
+    def what_saved():
+        parts = [f"the comparison of the {' and '.join(saved)} actuator saved in {args.db}"] if saved else []
+        if args.out is not None:
+            parts.append(f"{args.out} written" if state.get("written") else f"--out {args.out} not written")
+        return ", ".join(parts) if saved or state.get("written") else "nothing written"
+
     try:
-        for act in acts:
-            t0 = time.perf_counter()
-            pols = train_policies(act, runs=args.runs, overrides=ov, workers=args.workers)
-            res = run_comparison(act, pols, starts=args.starts, seconds=args.seconds, workers=args.workers)
-            res["train_final_lc30"] = {f"{lev:g}": [float(np.mean(p[2][-30:])) for p in ps] for lev, ps in pols.items()}
-            res["wall_seconds"] = time.perf_counter() - t0
+        with _staged(args.out, command, overwrite=args.overwrite, protect=[args.db], state=state,
+                     extra={"actuators": acts}) as stage:
+            for act in acts:
+                t0 = time.perf_counter()
+                pols = train_policies(act, runs=args.runs, overrides=ov, workers=args.workers)
+                res = run_comparison(act, pols, starts=args.starts, seconds=args.seconds, workers=args.workers)
+                res["train_final_lc30"] = {f"{lev:g}": [float(np.mean(p[2][-30:])) for p in ps]
+                                           for lev, ps in pols.items()}
+                res["wall_seconds"] = time.perf_counter() - t0
+                if stage is not None:
+                    res["figures"] = figures(res, stage)
+                if store is not None:
+                    store.write_comparison(res)
+                    saved.append(act)
+                out[act] = res
+            summary = {**provenance(), "actuators": acts,
+                       **{act: {"gains": r["gains"], "train_final_lc30": r["train_final_lc30"],
+                                "metrics": r["metrics"], "wall_seconds": r["wall_seconds"]} for act, r in out.items()}}
             if stage is not None:
-                res["figures"] = figures(res, stage)
-            if store is not None:
-                store.write_comparison(res)
-            out[act] = res
+                (stage / "metrics.json").write_text(json.dumps(summary, indent=1) + "\n")
+    except STOPPED as e:
+        return _stopped(e, what_saved()), None
+    except OutputError as e:
+        return _err(f"{e} ({what_saved()})", 2), None
     except StoreRuntimeError as e:
-        _cleanup(stage)
-        return _err(str(e), 1), None
-    except KeyboardInterrupt:
-        _cleanup(stage)
-        return _err("interrupted; nothing written", 130), None
+        return _err(f"{e}; {what_saved()}", 1), None
+    except OSError as e:  # disk full, file-size limit
+        return _err(f"writing {args.out} failed: {_first_line(e)}; {what_saved()}", 1), None
     finally:
         if store is not None:
             store.close()
-    from .provenance import provenance
-
-    summary = {**provenance(), "actuators": acts,
-               **{act: {"gains": r["gains"], "train_final_lc30": r["train_final_lc30"], "metrics": r["metrics"],
-                        "wall_seconds": r["wall_seconds"]} for act, r in out.items()}}
-    if stage is not None:
-        from .artifacts import finish_out
-
-        try:
-            (stage / "metrics.json").write_text(json.dumps(summary, indent=1) + "\n")
-            finish_out(stage, Path(args.out))
-        except OSError as e:
-            _cleanup(stage)
-            return _err(f"writing {args.out} failed: {e.strerror or e}; nothing written", 1), None
     return 0, {"summary": summary, "results": out, "tables": {a: metrics_table(r) for a, r in out.items()}}
 
 
@@ -833,23 +927,37 @@ def _compare_args(sp):
 
 
 def cmd_reproduce_all(args) -> int:
-    """Every reproduce command into one database, then one report."""
+    """Every reproduce command into one database, then one report.
+
+    Each command writes its own folder under ``OUT-parts/``; every one of them, and the
+    report, is checked first (the rules of :func:`acrolearn.outputs.check_target`), so a
+    second run into the same places needs ``--overwrite`` and replaces only acrolearn's
+    own earlier outputs.
+    """
+    from .outputs import OutputError
+
     db, out = args.db, Path(args.out)
     parts = out.parent / f"{out.name}-parts"  # each command's own figures; the report replaces `out` whole
+    ow = ["--overwrite"] if args.overwrite else []
     steps = [
         ["reproduce", "simulation", "--db", db, "--out", str(parts / "simulation-paper"), "--runs", str(args.runs),
-         "--quiet"],
+         "--quiet", *ow],
         ["reproduce", "simulation", "--actuator", "physical", "--db", db, "--out", str(parts / "simulation-physical"),
-         "--runs", str(args.runs), "--quiet"],
+         "--runs", str(args.runs), "--quiet", *ow],
         ["study", "run", "general", "--actuator", "paper", "--db", db, "--runs", str(args.runs), "--quiet"],
         ["study", "run", "general", "--actuator", "physical", "--db", db, "--runs", str(args.runs), "--quiet"],
-        ["reproduce", "smc", "--db", db, "--out", str(parts / "smc"), "--overwrite"],
-        ["reproduce", "rotation", "--db", db, "--out", str(parts / "rotation"), "--overwrite", "--runs",
-         str(args.runs)],
-        ["robustness", "--db", db, "--out", str(parts / "robustness"), "--overwrite"],
-        ["reproduce", "experiment", "--db", db, "--out", str(parts / "experiment"), "--overwrite", "--runs", str(args.runs)],
-        ["report", "--db", db, "--out", str(out)],
+        ["reproduce", "smc", "--db", db, "--out", str(parts / "smc"), *ow],
+        ["reproduce", "rotation", "--db", db, "--out", str(parts / "rotation"), "--runs", str(args.runs), *ow],
+        ["robustness", "--db", db, "--out", str(parts / "robustness"), *ow],
+        ["reproduce", "experiment", "--db", db, "--out", str(parts / "experiment"), "--runs", str(args.runs), *ow],
+        ["report", "--db", db, "--out", str(out), *ow],
     ]
+    try:  # every output place, before hours of work
+        for st in steps:
+            if "--out" in st:
+                _check_out(st[st.index("--out") + 1], overwrite=args.overwrite, protect=[db])
+    except OutputError as e:
+        return _err(str(e), 2)
     for st in steps:
         if args.workers:
             st = st + ["--workers", str(args.workers)] if st[0] != "report" else st
@@ -861,41 +969,60 @@ def cmd_reproduce_all(args) -> int:
 
 
 def cmd_reproduce_rotation(args) -> int:
-    from .artifacts import OutputError, finish_out, prepare_out
+    from .outputs import OutputError
     from .provenance import provenance
     from .rotation import figures, run_rotation, summary
+    from .store import StoreRuntimeError
 
     if args.runs < 1:
         return _err(f"--runs: must be >= 1, got {args.runs}", 2)
     try:
-        stage = prepare_out(Path(args.out), overwrite=args.overwrite) if args.out else None
         ov = _overrides(args.set)
+        # the configuration run_rotation trains (checked here, recorded in the manifest)
+        rcfg = load_preset("rotation", {"run.runs": args.runs, "actuator.model": args.actuator, **ov})
+        _check_out(args.out, overwrite=args.overwrite, protect=[args.db])  # before training
     except (OutputError, ConfigError) as e:
         return _err(str(e), 2)
-    store, code = _open_store(args.db, stage)
+    store, code = _open_store(args.db)
     if code is not None:
         return code
+    saved, state = [], {}
+
+    def what_saved():
+        parts = [f"{len(saved)} of {args.runs} runs saved in {args.db}"] if saved else []
+        if args.out is not None:
+            parts.append(f"{args.out} written" if state.get("written") else f"--out {args.out} not written")
+        return ", ".join(parts) if saved or state.get("written") else "nothing written"
+
     try:
-        res = run_rotation(args.runs, args.actuator, ov, args.workers)
+        with _staged(args.out, "reproduce rotation", overwrite=args.overwrite, protect=[args.db],
+                     config_toml=rcfg.to_toml(), state=state) as stage:
+            res = run_rotation(args.runs, args.actuator, ov, args.workers)
+            cfg = res["config"]
+            s = {**provenance(), "actuator": args.actuator, **summary(res)}
+            if store is not None:
+                with store:
+                    store.register_study("rotation", cfg.actuator.model, "Rotation control (simulation)",
+                                         cfg.run.runs, [(cfg.name, cfg)])
+                    for r in res["results"]:
+                        store.write_run(cfg, r, replace=True)
+                        saved.append(r.run)
+            if stage is not None:
+                s["figures"] = figures(res, stage)
+                (stage / "summary.json").write_text(json.dumps(s, indent=1) + "\n")
     except ConfigError as e:
-        _cleanup(stage)
         return _err(str(e), 2)
-    s = {**provenance(), "actuator": args.actuator, **summary(res)}
-    try:
+    except STOPPED as e:
+        return _stopped(e, what_saved())
+    except OutputError as e:
+        return _err(f"{e} ({what_saved()})", 2)
+    except StoreRuntimeError as e:
+        return _err(f"{e}; {what_saved()}", 1)
+    except OSError as e:  # disk full, file-size limit
+        return _err(f"writing {args.out} failed: {_first_line(e)}; {what_saved()}", 1)
+    finally:
         if store is not None:
-            with store:
-                cfg = res["config"]
-                store.register_study("rotation", cfg.actuator.model, "Rotation control (simulation)", cfg.run.runs,
-                                     [(cfg.name, cfg)])
-                for r in res["results"]:
-                    store.write_run(cfg, r, replace=True)
-        if stage is not None:
-            s["figures"] = figures(res, stage)
-            (stage / "summary.json").write_text(json.dumps(s, indent=1) + "\n")
-            finish_out(stage, Path(args.out))
-    except Exception as e:  # disk full, database locked
-        _cleanup(stage)
-        return _err(f"writing results failed: {str(e).splitlines()[0]}", 1)
+            store.close()
     if args.json:
         print(json.dumps(s))
     else:
@@ -911,10 +1038,12 @@ def cmd_export(args) -> int:
 
     try:
         info = export_c(args.model, args.c, prefix=args.prefix, overwrite=args.overwrite)
+    except STOPPED as e:
+        return _stopped(e, f"{args.c} not written")
     except ConfigError as e:
         return _err(str(e), 2)
     except OSError as e:
-        return _err(f"--c: writing {args.c} failed ({e.strerror or e}); nothing was written", 1)
+        return _err(f"--c: writing {args.c} failed ({_first_line(e)}); nothing was written", 1)
     print(f"wrote {info['out']}: {info['n_states']} states, {info['n_actions']} actions, {info['bytes']} bytes")
     return 0
 
@@ -934,7 +1063,8 @@ def make_parser() -> argparse.ArgumentParser:
     tr.add_argument("--preset", default="ico", help="preset name (see `acrolearn presets`)")
     tr.add_argument("--runs", type=int, help="independent runs (seeds seed .. seed+runs-1)")
     tr.add_argument("--out", help="output folder (config.toml, metrics.parquet, models/*.npz)")
-    tr.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
+    tr.add_argument("--overwrite", action="store_true",
+                    help="replace an earlier --out that acrolearn wrote (never a folder with other files)")
     tr.add_argument("--actuator", choices=["paper", "physical"])
     tr.add_argument("--episodes", type=int)
     tr.add_argument("--episode-seconds", type=float)
@@ -1034,6 +1164,7 @@ def make_parser() -> argparse.ArgumentParser:
     rp.add_argument("--db", help="results database")
     rp.add_argument("--run", help="one `acrolearn train --out` folder")
     rp.add_argument("--out", default="report", help="output folder (default: report/)")
+    rp.add_argument("--overwrite", action="store_true", help="replace an earlier report (a folder acrolearn wrote)")
     rp.add_argument("--actuator", choices=["paper", "physical"], help="only this actuator's studies")
     rp.set_defaults(func=cmd_report)
 
@@ -1042,6 +1173,7 @@ def make_parser() -> argparse.ArgumentParser:
     rs = rsub.add_parser("simulation", help="all four simulation studies, then the report")
     _study_run_args(rs)
     rs.add_argument("--out", default="report", help="report folder (default: report/)")
+    rs.add_argument("--overwrite", action="store_true", help="replace an earlier report (a folder acrolearn wrote)")
     rs.set_defaults(func=cmd_reproduce)
     rsm = rsub.add_parser("smc", help="the sliding-mode comparison, whole (both actuators), into --db and --out")
     _compare_args(rsm)
@@ -1051,6 +1183,8 @@ def make_parser() -> argparse.ArgumentParser:
     rall.add_argument("--out", default="report")
     rall.add_argument("--runs", type=int, default=10)
     rall.add_argument("--workers", type=int)
+    rall.add_argument("--overwrite", action="store_true",
+                      help="replace the earlier outputs of a previous run (only folders acrolearn wrote)")
     rall.set_defaults(func=cmd_reproduce_all)
     rro = rsub.add_parser("rotation", help="train rotation control and evaluate it")
     rro.add_argument("--runs", type=int, default=10)
@@ -1068,7 +1202,7 @@ def make_parser() -> argparse.ArgumentParser:
     fmt = ex.add_mutually_exclusive_group(required=True)
     fmt.add_argument("--c", metavar="PATH", help="write a C99 header (tables, lookup, controller)")
     ex.add_argument("--prefix", default="acrolearn_", help="prefix of every C name (default: acrolearn_)")
-    ex.add_argument("--overwrite", action="store_true", help="replace an existing header")
+    ex.add_argument("--overwrite", action="store_true", help="replace a header that `export --c` wrote earlier")
     ex.set_defaults(func=cmd_export)
     from .rig.cli import add_experiment_parser
 
@@ -1076,9 +1210,19 @@ def make_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
 def main(argv=None) -> int:
     """The command line. Ctrl-C at any moment (parsing, opening a database, printing the summary)
-    ends with one line and exit status 130; the commands that write save what they finished."""
+    ends with one line and exit status 130, SIGTERM with one line and 143; a command that
+    writes says what it saved, and leaves no staging folder behind."""
+    import threading
+
+    old = None
+    if threading.current_thread() is threading.main_thread():
+        old = signal.signal(signal.SIGTERM, _on_sigterm)  # unwinds like Ctrl-C: staging folders are removed
     try:
         parser = make_parser()
         try:
@@ -1091,7 +1235,12 @@ def main(argv=None) -> int:
             return 2
         return args.func(args)
     except KeyboardInterrupt:
-        return _err("interrupted; every finished run is saved; run the same command to finish", 130)
+        return _err("interrupted", 130)
+    except Terminated:
+        return _err("terminated", 143)
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGTERM, old)
 
 
 def entry() -> None:

@@ -28,12 +28,10 @@ Pure Python: no numba, no compiler; the module only writes text.
 
 from __future__ import annotations
 
-import errno
 import hashlib
 import math
 import os
 import re
-import tempfile
 import zipfile
 from pathlib import Path
 
@@ -45,6 +43,7 @@ from .config import Config, ConfigError
 from .encoder import (E_D, E_HOLD, E_MEM, E_N, E_NGRID, E_TERM, E_UMAX, E_UMIN, MEM_DIRECTION, MEM_LAST_ACTION,
                       MEM_NONE, encoder_array, n_states)
 from .grid import DTH, DV, NTH, NV, TERMINAL, TWO_PI, VMIN, grid_array
+from .outputs import write_file_atomic
 from .provenance import provenance
 
 DEFAULT_PREFIX = "acrolearn_"
@@ -61,15 +60,39 @@ def check_prefix(prefix: str) -> str:
     return prefix
 
 
+# the start of the first line of every header that export_c writes (after "/* NAME: ")
+_MARKER = "a learned acrolearn policy as C99 (written by `acrolearn export --c`"
+
+
 def check_output(path, field: str = "--c") -> Path:
-    """The output file's path: its folder must exist, and it must not be a folder itself."""
+    """The output file's path: its folder must exist and be writable, and it must not be a folder."""
     p = Path(path)
     if str(path) in ("", ".", "..") or p.is_dir():
         raise ConfigError(f"{field}: {path} is a directory; give the path of a file to write, e.g. policy.h")
     parent = p.resolve().parent
+    for q in (parent, *parent.parents):
+        if q.exists():
+            if not q.is_dir():
+                raise ConfigError(f"{field}: {path}: {q} is a file, not a folder")
+            break
     if not parent.is_dir():
         raise ConfigError(f"{field}: the folder {parent} does not exist; create it or choose another path")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError(f"{field}: cannot write to the folder {parent} (permission denied); choose another path")
     return p
+
+
+def written_by_export(path) -> bool:
+    """Whether ``path`` is a regular file whose first line is that of a header export_c wrote."""
+    p = Path(path)
+    if not p.is_file():
+        return False
+    try:
+        with open(p, "rb") as f:
+            first = f.read(4096).split(b"\n", 1)[0].decode("utf-8")
+    except (OSError, UnicodeDecodeError):
+        return False
+    return first.startswith("/* ") and _MARKER in first
 
 
 def load_policy(path) -> tuple[np.ndarray, Config, dict, str]:
@@ -446,38 +469,6 @@ static inline void {p}controller_restarted({p}controller *ctl)
 
 
 # ----------------------------------------------------------------------------- writing
-def write_atomic(path: Path, text: str):
-    """Write ``text`` to a temporary file beside ``path`` and rename it into place.
-
-    An OSError while writing (disk full) removes the temporary file and propagates; the
-    caller reports it as a run-time failure.  Failing to create the temporary file at all
-    (no permission, read-only file system) is bad input: ConfigError naming ``--c``.
-    """
-    path = Path(path)
-    parent = path.resolve().parent
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
-    except OSError as e:
-        if e.errno in (errno.ENOSPC, errno.EDQUOT):
-            raise
-        raise ConfigError(f"--c: cannot write to the folder {parent} ({e.strerror or e})") from None
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
 def export_c(model, out, prefix: str = DEFAULT_PREFIX, overwrite: bool = False) -> dict:
     """Check everything, then write the header of ``model`` (MODEL.npz) to ``out``.
 
@@ -488,12 +479,16 @@ def export_c(model, out, prefix: str = DEFAULT_PREFIX, overwrite: bool = False) 
     out = check_output(out)
     if out.exists() and Path(model).exists() and out.resolve() == Path(model).resolve():
         raise ConfigError(f"--c: {out} is the model file itself; choose another path, e.g. policy.h")
-    if out.exists() and not overwrite:
-        raise ConfigError(f"--c: {out} exists; pass --overwrite to replace it, or choose another path")
+    if out.exists() or out.is_symlink():
+        if not written_by_export(out):
+            raise ConfigError(f"--c: {out} exists and is not a header written by `acrolearn export --c`; "
+                              f"it is left as it is: choose another path")
+        if not overwrite:
+            raise ConfigError(f"--c: {out} exists; pass --overwrite to replace it, or choose another path")
     policy, cfg, meta, toml_text = load_policy(model)
     sha = hashlib.sha256(Path(model).read_bytes()).hexdigest()
     text = c_header(policy, cfg, meta, prefix, source=str(model), config_toml=toml_text, source_sha256=sha,
                     out_name=out.name)
-    write_atomic(out, text)
+    write_file_atomic(out, text)
     return {"out": str(out), "model": str(model), "format": "c", "prefix": prefix, "n_states": int(policy.size),
             "n_actions": len(cfg.actuator.actions), "bytes": len(text.encode())}

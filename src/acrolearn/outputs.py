@@ -198,12 +198,14 @@ def _remove(path: Path):
 @contextlib.contextmanager
 def staged_output(out: Path | str, command: str, *, overwrite: bool = False, option: str = "--out",
                   protect: Iterable[Path | str | None] = (), config_toml: str | None = None,
-                  extra: dict | None = None, checked: bool = False) -> Iterator[Path]:
+                  extra: dict | None = None, checked: bool = False, state: dict | None = None) -> Iterator[Path]:
     """Yield a staging folder for ``out``; move it into place when the block succeeds.
 
     With ``checked=False`` the target is checked first (:func:`check_target`), so call
     this before any long work, or call :func:`check_target` early and pass ``checked=True``
-    (it is checked again just before the move in either case).
+    (it is checked again just before the move in either case).  ``state`` (a dict), if
+    given, gets ``state["written"] = True`` once the new folder is in place, so that a
+    caller interrupted at the very end can say truthfully whether ``out`` was written.
     """
     out = Path(out)
     protect = list(protect)
@@ -221,7 +223,11 @@ def staged_output(out: Path | str, command: str, *, overwrite: bool = False, opt
         _set_permissions(stage)
         check_target(out, option=option, overwrite=overwrite, protect=protect)  # unchanged meanwhile?
         _move_into_place(stage, target)
+        if state is not None:
+            state["written"] = True
     except BaseException:
+        if state is not None and not stage.exists() and read_manifest(target) is not None:
+            state["written"] = True  # interrupted after the rename: the new folder is in place
         _remove(stage)
         raise
 
@@ -236,7 +242,11 @@ def _move_into_place(stage: Path, target: Path):
             os.replace(old / "x", target)  # put the earlier output back
             _remove(old)
             raise
-        _remove(old)
+        try:
+            _remove(old)
+        except BaseException:  # Ctrl-C while removing the earlier output: finish removing it
+            _remove(old)
+            raise
     else:
         os.replace(stage, target)  # over a missing or empty folder
 

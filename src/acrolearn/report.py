@@ -15,14 +15,12 @@ import html
 import json
 import os
 import re
-import shutil
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from . import plots
+from . import outputs, plots
 from .analysis import final_lc30
 from .config import Config
 from .engine import REC_FIELDS
@@ -317,31 +315,34 @@ _PAPER_SINGLE = {"ico": "ICO", "case11": "Case 11 (Fig. best learning curve for 
                  "m2-4.0": "m2 = 4 kg (Fig. best learning curve after doubling the mass)"}
 
 
-def _write_atomically(out: Path, fill) -> Path:
-    """Build the report in a staging folder beside ``out`` and move it into place."""
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise ReportInputError(f"--out: {out} exists and is not a directory")
-    try:
-        out.resolve().parent.mkdir(parents=True, exist_ok=True)
-        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.resolve().parent))
-    except OSError as e:
-        raise ReportInputError(f"--out: cannot write to {out} ({e.strerror or e})") from None
-    try:
+def _write_atomically(out: Path, fill, *, overwrite: bool = False, protect=(), command: str = "report",
+                      config_toml: str | None = None, extra: dict | None = None) -> Path:
+    """Build the report in a staging folder beside ``out`` and move it into place.
+
+    ``out`` may be missing, empty, or an earlier acrolearn output (replaced only with
+    ``overwrite``); anything else raises :class:`acrolearn.outputs.OutputError` and is
+    left untouched, and so is a folder that holds one of ``protect`` (the database or
+    training folder the report reads).  An OSError while writing (disk full) removes the
+    staging folder and propagates.
+    """
+    with outputs.staged_output(out, command, overwrite=overwrite, protect=protect, config_toml=config_toml,
+                               extra=extra) as stage:
         fill(stage)
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(stage, out)
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
-    return out / "index.html"
+    return Path(out) / "index.html"
 
 
-def build_db_report(store, out: Path, actuators: list[str] | None = None) -> Path:
-    """The whole study report from a results database; returns the path of index.html."""
+def build_db_report(store, out: Path, actuators: list[str] | None = None, *, overwrite: bool = False,
+                    command: str = "report") -> Path:
+    """The whole study report from a results database; returns the path of index.html.
+
+    ``out``: a new or empty folder, or an earlier acrolearn output with ``overwrite``
+    (:func:`acrolearn.outputs.check_target`); never a folder that holds the database.
+    """
     from . import claims as claims_mod
     from .studies import list_studies
+
+    protect = [store.path]
+    outputs.check_target(out, overwrite=overwrite, protect=protect)  # before any work
 
     defs = list_studies()
     order = {n: i for i, n in enumerate(defs)}
@@ -449,7 +450,8 @@ def build_db_report(store, out: Path, actuators: list[str] | None = None) -> Pat
         (stage / "index.html").write_text(_page("acrolearn report: the paper's simulation study", body,
                                                 str(store.path)))
 
-    return _write_atomically(out, fill)
+    return _write_atomically(out, fill, overwrite=overwrite, protect=protect, command=command,
+                             extra={"source": str(store.path)})
 
 
 def _comparison_section(figs: _Figures, res: dict, stage: Path) -> str:
@@ -740,8 +742,10 @@ def _json_default(o):
     return str(o)
 
 
-def build_run_report(run_dir: Path, out: Path) -> Path:
-    """The report of one ``acrolearn train --out`` folder."""
+def build_run_report(run_dir: Path, out: Path, *, overwrite: bool = False) -> Path:
+    """The report of one ``acrolearn train --out`` folder (never written into or over it)."""
+    protect = [Path(run_dir)]
+    outputs.check_target(out, overwrite=overwrite, protect=protect)  # before any work
     d = run_dir_data(Path(run_dir))
 
     def fill(stage: Path):
@@ -755,4 +759,5 @@ def build_run_report(run_dir: Path, out: Path) -> Path:
         figs.flush()
         (stage / "index.html").write_text(_page(f"acrolearn report: {d.label}", body, str(run_dir)))
 
-    return _write_atomically(out, fill)
+    return _write_atomically(out, fill, overwrite=overwrite, protect=protect, config_toml=d.cfg.to_toml(),
+                             extra={"source": str(run_dir)})

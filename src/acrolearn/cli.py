@@ -1214,15 +1214,34 @@ def _on_sigterm(signum, frame):
     raise Terminated()
 
 
+def _unraisable(hook):
+    """A ``sys.unraisablehook`` that does not let SIGTERM be lost: where Python can only ignore
+    an exception (a ctypes callback of numba's compiler, a ``__del__``), a :class:`Terminated`
+    raised there is delivered again a moment later, outside it."""
+
+    def on_unraisable(u):
+        if isinstance(u.exc_value, Terminated):
+            import threading
+
+            t = threading.Timer(0.05, os.kill, (os.getpid(), signal.SIGTERM))
+            t.daemon = True
+            t.start()
+            return
+        hook(u)
+
+    return on_unraisable
+
+
 def main(argv=None) -> int:
     """The command line. Ctrl-C at any moment (parsing, opening a database, printing the summary)
     ends with one line and exit status 130, SIGTERM with one line and 143; a command that
     writes says what it saved, and leaves no staging folder behind."""
     import threading
 
-    old = None
+    old, old_hook = None, sys.unraisablehook
     if threading.current_thread() is threading.main_thread():
         old = signal.signal(signal.SIGTERM, _on_sigterm)  # unwinds like Ctrl-C: staging folders are removed
+        sys.unraisablehook = _unraisable(old_hook)
     try:
         parser = make_parser()
         try:
@@ -1241,6 +1260,7 @@ def main(argv=None) -> int:
     finally:
         if old is not None:
             signal.signal(signal.SIGTERM, old)
+            sys.unraisablehook = old_hook
 
 
 def entry() -> None:

@@ -406,8 +406,12 @@ def test_bad_input_through_the_console_and_overwrite(trained, tmp_path):
     assert list(tmp_path.iterdir()) == []
     out = tmp_path / "p.h"
     out.write_text("old")
-    r = cli("export", "--c", str(out), str(trained["ico"]))  # an existing file is kept
-    assert r.returncode == 2 and "--overwrite" in _one_line(r.stderr) and out.read_text() == "old"
+    r = cli("export", "--c", str(out), "--overwrite", str(trained["ico"]))  # a file export did not write is kept
+    assert r.returncode == 2 and "not a header written by" in _one_line(r.stderr) and out.read_text() == "old"
+    out.unlink()
+    assert main(["export", "--c", str(out), str(trained["ico"])]) == 0
+    r = cli("export", "--c", str(out), str(trained["ico"]))  # an earlier header is kept without --overwrite
+    assert r.returncode == 2 and "--overwrite" in _one_line(r.stderr)
     assert main(["export", "--c", str(out), "--overwrite", str(trained["ico"])]) == 0
     assert out.read_text().startswith("/* p.h: a learned acrolearn policy")
     assert sorted(x.name for x in tmp_path.iterdir()) == ["p.h"]

@@ -161,7 +161,7 @@ def _manifest(folder: Path, command: str, config_toml: str | None, extra: dict |
     files = sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*")
                    if p.is_file() and p.name != MANIFEST)
     return {"format": MANIFEST_FORMAT, "command": command, **provenance(),
-            "created_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "created_at": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "files": files, **({"config_toml": config_toml} if config_toml is not None else {}),
             **(extra or {})}
 
@@ -185,7 +185,7 @@ def update_manifest(folder: Path) -> dict:
 
 def _set_permissions(folder: Path):
     mask = _umask()
-    for root, dirs, files in os.walk(folder):
+    for root, _dirs, files in os.walk(folder):
         os.chmod(root, 0o777 & ~mask)
         for f in files:
             os.chmod(os.path.join(root, f), 0o666 & ~mask)
@@ -235,7 +235,11 @@ def staged_output(out: Path | str, command: str, *, overwrite: bool = False, opt
 def _move_into_place(stage: Path, target: Path):
     if target.exists() and any(target.iterdir()):
         old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
-        os.replace(target, old / "x")
+        try:
+            os.replace(target, old / "x")
+        except BaseException:
+            _remove(old)
+            raise
         try:
             os.replace(stage, target)
         except BaseException:

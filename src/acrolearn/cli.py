@@ -1211,6 +1211,10 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 def _on_sigterm(signum, frame):
+    import multiprocessing
+
+    for child in multiprocessing.active_children():  # worker pools: stop now, not after their batch
+        child.terminate()
     raise Terminated()
 
 

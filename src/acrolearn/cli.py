@@ -1,8 +1,11 @@
 """The ``acrolearn`` command line.
 
 Exit codes: 0 success; 2 bad input (config, argument, file), with one line naming the
-field and what is allowed, and nothing written; 1 a failure at run time (disk full,
-interrupted), with one line.
+field and what is allowed, and nothing written; 1 a failure at run time (disk full, a
+file-size limit, a locked database), with one line; 130 Ctrl-C and 143 SIGTERM, with one
+line that says what was saved.  Every output folder goes through
+:func:`acrolearn.outputs.staged_output`: checked before any work, written to a staging
+folder, moved into place when complete; a folder acrolearn did not write is never replaced.
 """
 
 from __future__ import annotations

@@ -161,7 +161,7 @@ def _manifest(folder: Path, command: str, config_toml: str | None, extra: dict |
     files = sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*")
                    if p.is_file() and p.name != MANIFEST)
     return {"format": MANIFEST_FORMAT, "command": command, **provenance(),
-            "created_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "created_at": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "files": files, **({"config_toml": config_toml} if config_toml is not None else {}),
             **(extra or {})}
 
@@ -185,7 +185,7 @@ def update_manifest(folder: Path) -> dict:
 
 def _set_permissions(folder: Path):
     mask = _umask()
-    for root, dirs, files in os.walk(folder):
+    for root, _dirs, files in os.walk(folder):
         os.chmod(root, 0o777 & ~mask)
         for f in files:
             os.chmod(os.path.join(root, f), 0o666 & ~mask)
@@ -198,12 +198,14 @@ def _remove(path: Path):
 @contextlib.contextmanager
 def staged_output(out: Path | str, command: str, *, overwrite: bool = False, option: str = "--out",
                   protect: Iterable[Path | str | None] = (), config_toml: str | None = None,
-                  extra: dict | None = None, checked: bool = False) -> Iterator[Path]:
+                  extra: dict | None = None, checked: bool = False, state: dict | None = None) -> Iterator[Path]:
     """Yield a staging folder for ``out``; move it into place when the block succeeds.
 
     With ``checked=False`` the target is checked first (:func:`check_target`), so call
     this before any long work, or call :func:`check_target` early and pass ``checked=True``
-    (it is checked again just before the move in either case).
+    (it is checked again just before the move in either case).  ``state`` (a dict), if
+    given, gets ``state["written"] = True`` once the new folder is in place, so that a
+    caller interrupted at the very end can say truthfully whether ``out`` was written.
     """
     out = Path(out)
     protect = list(protect)
@@ -221,7 +223,11 @@ def staged_output(out: Path | str, command: str, *, overwrite: bool = False, opt
         _set_permissions(stage)
         check_target(out, option=option, overwrite=overwrite, protect=protect)  # unchanged meanwhile?
         _move_into_place(stage, target)
+        if state is not None:
+            state["written"] = True
     except BaseException:
+        if state is not None and not stage.exists() and read_manifest(target) is not None:
+            state["written"] = True  # interrupted after the rename: the new folder is in place
         _remove(stage)
         raise
 
@@ -229,14 +235,22 @@ def staged_output(out: Path | str, command: str, *, overwrite: bool = False, opt
 def _move_into_place(stage: Path, target: Path):
     if target.exists() and any(target.iterdir()):
         old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
-        os.replace(target, old / "x")
+        try:
+            os.replace(target, old / "x")
+        except BaseException:
+            _remove(old)
+            raise
         try:
             os.replace(stage, target)
         except BaseException:
             os.replace(old / "x", target)  # put the earlier output back
             _remove(old)
             raise
-        _remove(old)
+        try:
+            _remove(old)
+        except BaseException:  # Ctrl-C while removing the earlier output: finish removing it
+            _remove(old)
+            raise
     else:
         os.replace(stage, target)  # over a missing or empty folder
 

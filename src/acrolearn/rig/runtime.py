@@ -22,13 +22,18 @@ episode (terminal state) gets the penalty, the brake brings link 1 to rest, and 
 episode goes on from there (the simulation's restart: the learner records the terminal
 state's successor as the rest state).
 
-Every decision is one JSON line, written and flushed at once (a header line per start with
-version, commit, rig settings and learn config; ``episode`` and ``stop`` lines), so a
-SIGKILL loses at most the step in flight.  The model is saved (npz via
-:func:`acrolearn.artifacts.save_model`, written to a temporary name and renamed) after every
-episode; the next start drives the servo to neutral first and resumes from it.  Any device
-error, SIGINT/SIGTERM or too many overruns: servo to neutral, a ``stop`` line, log flushed
-and synced, :class:`RigStop` raised.
+Every decision is one JSON line, handed to the operating system at once (a header line per
+start with version, commit, rig settings and learn config; ``episode`` and ``stop`` lines),
+so a SIGKILL loses at most the step in flight; the log is fsync'd at every episode end
+(``runtime.fsync_every_episode``) and when it is closed.  An append that fails (a full disk,
+a file-size limit) is cut back to the last complete line, and a line cut short by a kill is
+cut off when the log is opened again: the log only ever holds complete lines.  The model is
+saved (npz via :func:`acrolearn.artifacts.save_model`, written to a temporary file, fsync'd
+and renamed over ``model.npz``) after every episode; the next start reads it before anything
+is appended (a model that cannot be read is refused), drives the servo to neutral first and
+resumes from it.  Any device error, SIGINT/SIGTERM or too many overruns: servo to neutral, a
+``stop`` line, log flushed and synced, :class:`RigStop` raised (:class:`RigInterrupted` for a
+signal).  ``saved_episodes`` and ``current_episode`` say what is saved when it stops.
 """
 
 from __future__ import annotations
@@ -61,6 +66,17 @@ MODEL_NAME = "model.npz"
 
 class RigStop(RuntimeError):
     """The rig stopped safely (servo at neutral, log flushed); the message says why."""
+
+
+class RigInterrupted(RigStop):
+    """The rig stopped safely on SIGINT or SIGTERM (``signal``: the signal's name)."""
+
+    def __init__(self, message: str, signal_name: str = "SIGINT"):
+        super().__init__(message)
+        self.signal = signal_name
+
+    def __reduce__(self):  # a worker process's exception crosses back to the parent
+        return (type(self), (str(self), self.signal))
 
 
 class Interrupted(Exception):
@@ -126,33 +142,67 @@ class RateLoop:
 
 # ----------------------------------------------------------------------------- log
 class StepLog:
-    """Append-only JSON lines, each written and flushed on its own."""
+    """Append-only JSON lines, each handed to the OS at once; only complete lines ever stay.
+
+    Opening cuts off a last line that a kill left short.  A write that fails part way (a full
+    disk, a file-size limit) is cut back to the end of the last complete line and the
+    OSError, naming the file, propagates.
+    """
 
     def __init__(self, path: Path, fsync: bool = True):
         self.path = Path(path)
         self.fsync_enabled = fsync
-        torn = False
-        if self.path.exists() and self.path.stat().st_size > 0:
-            with open(self.path, "rb") as f:
-                f.seek(-1, os.SEEK_END)
-                torn = f.read(1) != b"\n"
-        self.f = open(self.path, "a", buffering=1)
-        if torn:  # a kill cut the last line short: end it, so the next record starts on its own line
-            self.f.write("\n")
+        self.f = open(self.path, "a+b", buffering=0)
+        try:
+            self.size = self._complete_size()
+            if self.size != os.fstat(self.f.fileno()).st_size:  # a kill cut the last line short
+                os.ftruncate(self.f.fileno(), self.size)
+        except BaseException:
+            self.f.close()
+            raise
+
+    def _complete_size(self) -> int:
+        """The length of the file up to and including its last newline."""
+        fd = self.f.fileno()
+        end = os.fstat(fd).st_size
+        pos = end
+        while pos > 0:
+            n = min(65536, pos)
+            chunk = os.pread(fd, n, pos - n)
+            i = chunk.rfind(b"\n")
+            if i >= 0:
+                return pos - n + i + 1
+            pos -= n
+        return 0
 
     def write(self, rec: dict):
-        self.f.write(json.dumps(rec, separators=(",", ":"), allow_nan=False) + "\n")
-        self.f.flush()
+        data = (json.dumps(rec, separators=(",", ":"), allow_nan=False) + "\n").encode()
+        try:
+            view = memoryview(data)
+            while view:
+                n = self.f.write(view)
+                view = view[n:]
+        except BaseException as e:
+            with contextlib.suppress(OSError):
+                os.ftruncate(self.f.fileno(), self.size)
+            if isinstance(e, OSError):
+                raise OSError(e.errno, e.strerror, str(self.path)) from None
+            raise
+        self.size += len(data)
 
     def sync(self):
-        self.f.flush()
         if self.fsync_enabled:
-            os.fsync(self.f.fileno())
+            try:
+                os.fsync(self.f.fileno())
+            except OSError as e:
+                raise OSError(e.errno, e.strerror, str(self.path)) from None
 
     def close(self):
         if not self.f.closed:
-            self.sync()
-            self.f.close()
+            try:
+                self.sync()
+            finally:
+                self.f.close()
 
 
 def read_log(path: Path) -> list[dict]:
@@ -208,6 +258,9 @@ class RigRuntime:
         self.bias_history: list[float] = []
         self._tick_compute = 0.0
         self._last_sample = None
+        self.saved_episodes: int | None = None  # the episodes of the model on disk (None: not known yet)
+        self.current_episode: int | None = None  # the episode in flight (its steps, brake, policy iteration, save)
+        self.servo_neutral_ok: bool | None = None  # did the safe stop reach the servo
 
     # -- plumbing ------------------------------------------------------------------------
     def _write(self, rec: dict):
@@ -488,18 +541,47 @@ class RigRuntime:
                 "wall_s": time.perf_counter() - t_wall, **self.loop.jitter()}
 
     def save(self, model: TabularModel, episodes_done: int):
-        from ..artifacts import save_model
+        """Write ``model.npz`` atomically: a failure leaves the previous model as it was."""
+        import io
 
-        tmp = self.out / ".model-tmp.npz"
-        save_model(tmp, model, self.cfg, {"episodes_done": int(episodes_done), "rig": "acrolearn.rig"})
-        os.replace(tmp, self.out / MODEL_NAME)
+        from ..artifacts import save_model
+        from ..outputs import write_file_atomic
+
+        buf = io.BytesIO()
+        save_model(buf, model, self.cfg, {"episodes_done": int(episodes_done), "rig": "acrolearn.rig"})
+        path = self.out / MODEL_NAME
+        try:
+            write_file_atomic(path, buf.getvalue(), fsync=True)
+        except OSError as e:
+            raise OSError(e.errno, e.strerror, str(path)) from None
+        self.saved_episodes = int(episodes_done)
+        self._files_changed()
 
     def load(self) -> tuple[TabularModel, int]:
-        """The saved model and its episode count, or a fresh model and 0."""
+        """The saved model and its episode count, or a fresh model and 0.  A model file that
+        cannot be read or does not fit the config raises ConfigError naming it."""
         p = self.out / MODEL_NAME if self.out is not None else None
-        if p is None or not p.exists():
+        if p is None or not (p.exists() or p.is_symlink()):
             return self.new_model(), 0
-        return self.load_model(p)
+        try:
+            return self.load_model(p)
+        except ConfigError as e:
+            msg = str(e).removeprefix("policy: ")
+            raise ConfigError(f"--out: cannot resume: {msg if str(p) in msg else f'{p}: {msg}'}") from None
+        except Exception as e:  # a corrupt, truncated or inconsistent file (zip, zlib, EOF, index, memory)
+            raise ConfigError(f"--out: cannot resume: {p} is not a readable acrolearn model file "
+                              f"({type(e).__name__}); move it away to start afresh in a new folder") from None
+
+    def _files_changed(self):
+        """Keep the manifest of an output folder (``rig learn``'s) listing the files it holds."""
+        from ..outputs import MANIFEST, update_manifest
+
+        if self.out is None or not (self.out / MANIFEST).exists():
+            return
+        names = {p.name for p in self.out.iterdir() if p.name != MANIFEST}
+        if names != getattr(self, "_listed", None):
+            update_manifest(self.out)
+            self._listed = names
 
     def load_model(self, path) -> tuple[TabularModel, int]:
         """A model file that must fit this runtime's config (grid, actions, encoder), ready for
@@ -524,8 +606,9 @@ class RigRuntime:
             raise ValueError("learn needs an output folder")
         total = self.cfg.run.episodes if episodes is None else int(episodes)
         results = []
+        model, done = self.load()  # before anything is appended: a model that cannot be read is refused
+        self.saved_episodes = done
         with self._session():
-            model, done = self.load()
             self._write({**self.header("learn"), "resume_from_episode": done})
             if done >= total:
                 self._write({"type": "done", "episodes": done})
@@ -535,6 +618,7 @@ class RigRuntime:
             self.bring_up()
             self.brake()
             for k in range(done + 1, total + 1):
+                self.current_episode = k
                 rng = np.random.default_rng([self.seed, k])
                 st = self.episode(k, model, rng)
                 log_s, log_a, log_s2, log_r = st.pop("log")
@@ -572,9 +656,12 @@ class RigRuntime:
                     st["pi_wait_seconds"] = round(waited * self.rs.imu.period, 3)
                 self._write({"type": "episode", **{key: (_r(v, 6) if isinstance(v, float) else v) for key, v in st.items()}})
                 self.log.sync()
+                self.current_episode = None
                 results.append(st)
                 if on_episode:
                     on_episode(st)
+                if self._stop_signal:  # a signal since the last tick: stop here, everything is saved
+                    raise Interrupted(self._stop_signal)
             self._write({"type": "done", "episodes": total})
         return results
 
@@ -582,16 +669,24 @@ class RigRuntime:
     def _session(self):
         """A learn or run session: the step log open, SIGINT/SIGTERM caught, the servo to
         neutral first of all; any failure inside ends in the safe stop."""
-        self.out.mkdir(parents=True, exist_ok=True)
-        self.log = StepLog(self.out / LOG_NAME, self.rs.runtime.fsync_every_episode)
+        self._stop_signal = None
         old = self._signals()
+        ok = False
         try:
             self.servo.neutral()  # first thing at every start, before anything can fail
+            self.out.mkdir(parents=True, exist_ok=True)
+            self.log = StepLog(self.out / LOG_NAME, self.rs.runtime.fsync_every_episode)
+            self._files_changed()
             yield
-        except (Interrupted, OverrunError, RigStop, *DEVICE_ERRORS) as e:
-            reason = f"interrupted by {e}" if isinstance(e, Interrupted) else str(e)
+            ok = True
+        except Interrupted as e:
+            reason = f"interrupted by {e}"
             self.safe_stop(reason)
-            raise RigStop(reason) from None
+            raise RigInterrupted(reason, str(e)) from None
+        except (OverrunError, RigStop, *DEVICE_ERRORS) as e:
+            reason = str(e)
+            self.safe_stop(reason)
+            raise (e if isinstance(e, RigInterrupted) else RigStop(reason)) from None
         except BaseException as e:
             self.safe_stop(f"{type(e).__name__}: {e}")
             raise
@@ -599,7 +694,12 @@ class RigRuntime:
             for sig, h in old.items():
                 signal.signal(sig, h)
             if self.log is not None:
-                self.log.close()
+                log, self.log = self.log, None
+                if ok:
+                    log.close()  # a failing fsync of a finished session is an error
+                else:
+                    with contextlib.suppress(OSError):
+                        log.close()
 
     def run_policy(self, model: TabularModel, on_episode=None) -> dict:
         """Run a learned policy with no exploration and no learning: bring-up, brake, one
@@ -631,6 +731,8 @@ class RigRuntime:
             self.servo.neutral()
         except Exception:
             ok = False
-        self._write({"type": "stop", "t": _r(self.clock.now()), "reason": reason, "servo_neutral": ok})
-        if self.log is not None:
-            self.log.sync()
+        self.servo_neutral_ok = ok
+        with contextlib.suppress(OSError, ValueError):  # a full disk must not hide why it stopped
+            self._write({"type": "stop", "t": _r(self.clock.now()), "reason": reason, "servo_neutral": ok})
+            if self.log is not None:
+                self.log.sync()

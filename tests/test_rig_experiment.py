@@ -151,10 +151,17 @@ def test_reproduce_experiment_writes_curves_figures_summary_and_db(tmp_path, cap
 
     out = tmp_path / "exp"
     db = tmp_path / "r.duckdb"
-    stale = tmp_path / ".exp.partial"  # left by another command line: replaced, not mixed in
+    stale = tmp_path / ".exp.partial"  # a stage of another command line: refused while not acrolearn's ...
     (stale / "ICO_exp" / "run-000").mkdir(parents=True)
     (stale / "plan.json").write_text("{}")
     (stale / "ICO_exp" / "run-000" / "run.json").write_text("{}")
+    argv = ["reproduce", "experiment", "--only", "ICO_exp", "--runs", "1", "--episodes", "2", "--out", str(out)]
+    assert main(argv) == 2
+    assert "was not written by `acrolearn reproduce experiment`" in capsys.readouterr().err
+    assert (stale / "ICO_exp" / "run-000" / "run.json").read_text() == "{}" and not out.exists()
+    from acrolearn.outputs import write_manifest
+
+    write_manifest(stale, "reproduce experiment", extra={"stage": True})  # ... replaced, not mixed in, when it is
     code = main(["reproduce", "experiment", "--only", "ICO_exp", "--runs", "1", "--episodes", "2", "--out", str(out),
                  "--workers", "1", "--db", str(db), *SHORT])
     so, se = _read(capsys)
@@ -204,13 +211,13 @@ def test_reproduce_experiment_writes_curves_figures_summary_and_db(tmp_path, cap
     # a second run into a non-empty folder is refused
     code = main(["reproduce", "experiment", "--only", "ICO_exp", "--runs", "1", "--episodes", "1", "--out", str(out)])
     so, se = _read(capsys)
-    assert code == 2 and "--out:" in se and "not empty" in se and se.count("\n") == 1
+    assert code == 2 and "--out:" in se and "pass --overwrite" in se and se.count("\n") == 1
 
 
 @pytest.mark.parametrize("argv,msg", [
     (["--only", "ICO_exp,C_huge"], "acrolearn: error: --only: unknown experiment 'C_huge'; allowed: ICO_exp, C_fine, "
                                    "C_coarse, C_idle, C_long, C_mass, C_coarse_long, C_coarse_long_idle"),
-    (["--runs", "0"], "--runs: must be an integer >= 1, got 0"),
+    (["--runs", "0"], "--runs: must be an integer >= 1 and <= 1000, got 0"),
     (["--episodes", "0"], "--episodes: must be an integer >= 1"),
     (["--workers", "0"], "--workers: must be an integer >= 1"),
     (["--set", "learn.set.grid.dtheta_deg=7"], "grid.dtheta_deg: must divide 360 deg"),

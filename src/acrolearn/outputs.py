@@ -39,6 +39,7 @@ __all__ = [
     "OutputError",
     "check_target",
     "claim_folder",
+    "commit_stage",
     "read_manifest",
     "staged_output",
     "update_manifest",
@@ -239,6 +240,19 @@ def _move_into_place(stage: Path, target: Path):
         _remove(old)
     else:
         os.replace(stage, target)  # over a missing or empty folder
+
+
+def commit_stage(stage: Path | str, out: Path | str, command: str, *, overwrite: bool = False,
+                 option: str = "--out", protect: Iterable[Path | str | None] = (),
+                 config_toml: str | None = None, extra: dict | None = None) -> None:
+    """Move a staging folder that the caller keeps to resume (``reproduce experiment``'s
+    ``.NAME.partial``) into place, as :func:`staged_output` does on success: manifest,
+    permissions, the target checked again, the move.  The stage is left as it is on failure."""
+    stage = Path(stage)
+    write_manifest(stage, command, config_toml, extra)
+    _set_permissions(stage)
+    check_target(out, option=option, overwrite=overwrite, protect=protect)
+    _move_into_place(stage, Path(out).resolve())
 
 
 def claim_folder(out: Path | str, command: str, settings: dict, option: str = "--out") -> bool:

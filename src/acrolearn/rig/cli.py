@@ -9,20 +9,71 @@ run time (a device not answering, a refused calibration, a safe stop; one line).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
+import signal
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
 
 from ..config import ConfigError, parse_override
+from ..outputs import OutputError
+
+SEED_MAX = 2**32 - 1
 
 
 def _err(msg: str, code: int) -> int:
     print(f"acrolearn: error: {msg}", file=sys.stderr)
     return code
+
+
+# ----------------------------------------------------------------------------- option types
+def _real(lo: float | None = None, hi: float | None = None, lo_open: bool = False):
+    """An argparse type: a finite number in [lo, hi] (``lo_open``: > lo); anything else is refused
+    at parse time (one line naming the option, exit 2)."""
+    parts = [f"> {lo:g}" if lo_open else f">= {lo:g}"] if lo is not None else []
+    parts += [f"<= {hi:g}"] if hi is not None else []
+    allowed = "a finite number" + (f" {' and '.join(parts)}" if parts else "")
+
+    def real(text: str) -> float:
+        try:
+            x = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {allowed}, got {text!r}") from None
+        if not math.isfinite(x) or (lo is not None and (x <= lo if lo_open else x < lo)) or \
+                (hi is not None and x > hi):
+            raise argparse.ArgumentTypeError(f"must be {allowed}, got {text}")
+        return x
+
+    real.__name__ = "number"
+    return real
+
+
+def _integer(lo: int, hi: int):
+    """An argparse type: an integer in [lo, hi]."""
+    def integer(text: str) -> int:
+        try:
+            x = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {lo} and <= {hi}, got {text!r}") from None
+        if not lo <= x <= hi:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {lo} and <= {hi}, got {x}")
+        return x
+
+    integer.__name__ = "integer"
+    return integer
+
+
+EPISODES = _integer(1, 1_000_000)
+SEED = _integer(0, SEED_MAX)
+RUNS = _integer(1, 1000)
+WORKERS = _integer(1, 1024)
+RUN_SECONDS = _real(0.0, 86_400.0, lo_open=True)  # a policy run: up to a day
+SWING_SECONDS = _real(0.0, 3600.0, lo_open=True)  # a free swing: up to an hour
 
 
 def _common(p):
@@ -43,21 +94,24 @@ def add_rig_parser(subparsers, parser_class=argparse.ArgumentParser):
     ck.set_defaults(func=cmd_check)
     ca = rsub.add_parser("calibrate", help="c_exp from a free swing (Eq. expFactor)")
     _common(ca)
-    ca.add_argument("--seconds", type=float, help="free swing to record [s] (default calibration.seconds)")
-    ca.add_argument("--out", help="folder for swing.csv and calibration.json")
+    ca.add_argument("--seconds", type=SWING_SECONDS, help="free swing to record [s] (default calibration.seconds)")
+    ca.add_argument("--out", help="a new folder for swing.csv and calibration.json")
+    ca.add_argument("--overwrite", action="store_true", help="replace an earlier `rig calibrate` --out folder")
     ca.set_defaults(func=cmd_calibrate)
     le = rsub.add_parser("learn", help="the paper's ICO_exp: learn energy control on the rig or the twin")
     _common(le)
-    le.add_argument("--episodes", type=int, help="episodes to reach (default run.episodes = 100); resumes a folder")
-    le.add_argument("--seed", type=int, help="exploration seed")
-    le.add_argument("--out", required=True, help="folder: steps.jsonl (every step), model.npz (resumable)")
+    le.add_argument("--episodes", type=EPISODES, help="episodes to reach (default run.episodes = 100); resumes a folder")
+    le.add_argument("--seed", type=SEED, help="exploration seed")
+    le.add_argument("--out", required=True, help="folder: steps.jsonl (every step), model.npz (resumable); a new "
+                                                 "or empty folder, or one of `rig learn` with the same settings")
     le.set_defaults(func=cmd_learn)
     rr = rsub.add_parser("run", help="run a learned policy (MODEL.npz) with no exploration and no learning")
     _common(rr)
     rr.add_argument("--policy", required=True, help="MODEL.npz of `rig learn` (or of a training with the rig's "
                                                     "grid, actions and encoder)")
-    rr.add_argument("--seconds", type=float, default=40.0, help="length of the run [s] (default 40)")
-    rr.add_argument("--out", required=True, help="folder for steps.jsonl (every step)")
+    rr.add_argument("--seconds", type=RUN_SECONDS, default=40.0, help="length of the run [s] (default 40)")
+    rr.add_argument("--out", required=True, help="a new folder for steps.jsonl (every step)")
+    rr.add_argument("--overwrite", action="store_true", help="replace an earlier --out folder of acrolearn's")
     rr.set_defaults(func=cmd_run)
     rg.set_defaults(func=lambda args: _err("rig: choose check, calibrate, learn or run", 2))
     return rg
@@ -77,34 +131,96 @@ def _setup(args, learn_over=None):
     cfg = learn_config(rs, learn_over)
     if args.realtime and args.device != "twin":
         raise ConfigError("--realtime: only for --device twin (the rig always runs in real time)")
-    out = getattr(args, "out", None)
-    if out is not None and Path(out).exists() and not Path(out).is_dir():
-        raise ConfigError(f"--out: {out} exists and is not a directory")
     dev = open_devices(rs, args.device, cfg, realtime=args.realtime)
-    rt = RigRuntime(rs, cfg, dev, out=out, seed=getattr(args, "seed", None),
-                    echo=lambda m: print(m, file=sys.stderr))
+    try:
+        rt = RigRuntime(rs, cfg, dev, out=getattr(args, "out", None), seed=getattr(args, "seed", None),
+                        echo=lambda m: print(m, file=sys.stderr))
+    except BaseException:
+        dev.close()
+        raise
     return rs, cfg, dev, rt
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where it lands (outside the runtime's own handler): exit 143."""
+
+
+@contextlib.contextmanager
+def _sigterm_raises():
+    """SIGTERM becomes an exception (the same cleanup as Ctrl-C) while a command runs."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise _Terminated()
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def _signal_code(e: BaseException) -> int:
+    """130 for SIGINT (Ctrl-C), 143 for SIGTERM."""
+    from .runtime import RigInterrupted
+
+    if isinstance(e, _Terminated) or (isinstance(e, RigInterrupted) and e.signal == "SIGTERM"):
+        return 143
+    return 130
+
+
+def _oserror(e: OSError) -> str:
+    what = e.strerror or str(e)
+    return f"cannot write {e.filename}: {what}" if e.filename else f"writing failed: {what}"
+
+
 def _guard(fn):
+    """Exit codes: 2 bad input, 1 a run-time failure, 130 / 143 a signal; one line each.
+
+    A command may set ``args._saved`` (a function: what is saved, appended to a failure's
+    line) and ``args._interrupted`` (a function: the line for Ctrl-C / SIGTERM).
+    """
     def run(args):
         from .calibration import CalibrationError
         from .devices import DEVICE_ERRORS
-        from .runtime import RigStop
+        from .runtime import RigInterrupted, RigStop
+
+        def saved(line):
+            note = getattr(args, "_saved", None)
+            return f"{line}; {note()}" if note else line
 
         try:
-            return fn(args)
-        except ConfigError as e:
+            with _sigterm_raises():
+                return fn(args)
+        except (ConfigError, OutputError) as e:
             return _err(str(e), 2)
+        except (KeyboardInterrupt, RigInterrupted) as e:
+            line = getattr(args, "_interrupted", None)
+            return _err(line() if line else "interrupted; nothing was written", _signal_code(e))
         except (CalibrationError, RigStop) as e:
-            return _err(str(e), 1)
+            return _err(saved(str(e)), 1)
         except DEVICE_ERRORS as e:
-            return _err(str(e), 1)
-        except KeyboardInterrupt:
-            return _err("interrupted", 1)
+            return _err(saved(str(e)), 1)
+        except OSError as e:  # a full disk, a file-size limit
+            return _err(saved(_oserror(e)), 1)
 
     run.__name__ = fn.__name__
     return run
+
+
+def _neutral(dev) -> bool:
+    """Servo to neutral if it still answers; whether it did."""
+    try:
+        dev.servo.neutral()
+        return True
+    except Exception:
+        return False
+
+
+def _servo_note(ok: bool | None) -> str:
+    return {True: " (servo at neutral)", False: " (the servo did not answer the move to neutral: check it)"}.get(ok, "")
 
 
 # ----------------------------------------------------------------------------- commands
@@ -115,11 +231,8 @@ def cmd_check(args) -> int:
     rs, cfg, dev, rt = _setup(args)
     try:
         items = run_check(rt)
-        try:
-            dev.servo.neutral()
-        except Exception:
-            pass
     finally:
+        _neutral(dev)
         dev.close()
     ok = all(i.ok for i in items) and len(items) >= 7
     if args.json:
@@ -133,14 +246,17 @@ def cmd_check(args) -> int:
 
 @_guard
 def cmd_calibrate(args) -> int:
+    from ..outputs import check_target, staged_output
     from .calibration import c_exp_from_swing, model_c, record_free_swing
 
+    out_dir = Path(args.out) if args.out is not None else None
+    if out_dir is not None:  # before the swing: an earlier result or a foreign folder is refused now
+        check_target(out_dir, overwrite=args.overwrite)
     rs, cfg, dev, rt = _setup(args)
     seconds = args.seconds if args.seconds is not None else rs.calibration.seconds
-    if not seconds > 0:
-        raise ConfigError(f"--seconds: must be > 0, got {seconds}")
-    if args.out:
-        Path(args.out).mkdir(parents=True, exist_ok=True)
+    servo = {"neutral": None}
+    args._interrupted = lambda: ("interrupted during the calibration; nothing was written"
+                                 + _servo_note(servo["neutral"]))
     th0 = math.radians(rs.calibration.start_deg)
     try:
         if dev.twin is not None:
@@ -153,8 +269,8 @@ def cmd_calibrate(args) -> int:
         if dev.twin is not None:
             dev.twin.held = False
         t, th, om, tth, tom = record_free_swing(rt, seconds)
-        dev.servo.neutral()
     finally:
+        servo["neutral"] = _neutral(dev)
         dev.close()
     res = c_exp_from_swing(t, th, om, rs.calibration, gyro_full_scale=dev.imu.gyro_full_scale)
     out = {"device": args.device, "c_exp": res.c_exp, "c_spread": res.c_spread, "half_swings": res.pairs,
@@ -165,13 +281,19 @@ def cmd_calibrate(args) -> int:
         truth = c_exp_from_swing(t, tth, tom, rs.calibration)
         out["c_exp_true_state"] = truth.c_exp
         out["c_model_small_swing"] = model_c(cfg.plant_params)
-    if args.out:
-        with open(Path(args.out) / "swing.csv", "w") as f:
-            f.write("t,theta,theta_d" + (",true_theta,true_theta_d" if tth else "") + "\n")
-            for i in range(len(t)):
-                row = [t[i], th[i], om[i]] + ([tth[i], tom[i]] if tth else [])
-                f.write(",".join(f"{x:.6f}" for x in row) + "\n")
-        (Path(args.out) / "calibration.json").write_text(json.dumps(out, indent=2) + "\n")
+    if out_dir is not None:
+        args._saved = lambda: f"nothing was written to {out_dir}"
+        # staged: both files appear together or not at all (a full disk leaves nothing behind)
+        with staged_output(out_dir, "rig calibrate", overwrite=args.overwrite, checked=True,
+                           extra={"device": args.device, "c_exp": res.c_exp}) as stage:
+            with open(stage / "swing.csv", "w") as f:
+                f.write("t,theta,theta_d" + (",true_theta,true_theta_d" if tth else "") + "\n")
+                for i in range(len(t)):
+                    row = [t[i], th[i], om[i]] + ([tth[i], tom[i]] if tth else [])
+                    f.write(",".join(f"{x:.6f}" for x in row) + "\n")
+            (stage / "calibration.json").write_text(json.dumps(out, indent=2) + "\n")
+        args._saved = None
+        args._interrupted = lambda: f"interrupted; {out_dir} was written"
     if args.json:
         print(json.dumps(out, indent=2))
     else:
@@ -186,12 +308,54 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
+def _learn_settings(args, rs, cfg, rt) -> dict:
+    """What a folder of `rig learn` must have been started with to be resumed: the device, the
+    seed, the rig settings and the training config (the episode count aside: it may grow)."""
+    d = rs.to_dict()
+    d["learn"]["set"].pop("run.episodes", None)
+    c = cfg.to_dict()
+    c["run"].pop("episodes", None)
+    return json.loads(json.dumps({"device": args.device, "seed": rt.seed, "rig_settings": d, "learn_config": c}))
+
+
+def _drop_own_temporaries(out: Path):
+    """A kill during an atomic write leaves its temporary file (``.model.npz.XXXX.tmp``) in a
+    folder of `rig learn`; such files of acrolearn's are removed before the folder is resumed."""
+    from ..outputs import MANIFEST, read_manifest
+    from .runtime import MODEL_NAME
+
+    if not out.is_dir() or (read_manifest(out) or {}).get("command") != "rig learn":
+        return
+    for p in out.iterdir():
+        if p.name.startswith((f".{MODEL_NAME}.", f".{MANIFEST}.")) and p.name.endswith(".tmp") and p.is_file() \
+                and not p.is_symlink():
+            p.unlink()
+
+
+def _learn_saved(rt, out) -> str:
+    n = rt.saved_episodes
+    servo = "" if rt.servo_neutral_ok is not False else _servo_note(False)
+    if n is None:
+        return f"nothing was appended to {out}{servo}"
+    if n == 0:
+        return f"no episode is saved yet (the step log so far is in {out}); rerun the same command to start{servo}"
+    return (f"the step log and the model of episodes 1-{n} are in {out}; rerun the same command to resume"
+            f"{servo}")
+
+
+def _learn_interrupted(rt, out) -> str:
+    k, n = rt.current_episode, rt.saved_episodes
+    where = (f"in episode {k}" if k is not None else f"after episode {n}" if n else
+             "before learning started" if n is None else "before episode 1")
+    return f"interrupted {where}; {_learn_saved(rt, out)}"
+
+
 @_guard
 def cmd_learn(args) -> int:
+    from ..outputs import claim_folder
+
     learn_over = {}
     if args.episodes is not None:
-        if args.episodes < 1:
-            raise ConfigError(f"--episodes: must be an integer >= 1, got {args.episodes}")
         learn_over["run.episodes"] = args.episodes
     rs, cfg, dev, rt = _setup(args, learn_over)
 
@@ -204,9 +368,18 @@ def cmd_learn(args) -> int:
               f"late p99 {st['late_p99_ms']:.2f} ms", flush=True)
 
     try:
+        out = Path(args.out)
+        _drop_own_temporaries(out)
+        try:
+            claim_folder(out, "rig learn", _learn_settings(args, rs, cfg, rt))
+        except OSError as e:
+            raise OutputError(f"--out: cannot write {out} ({e.strerror or e})") from None
+        args._saved = lambda: _learn_saved(rt, args.out)
+        args._interrupted = lambda: _learn_interrupted(rt, args.out)
         results = rt.learn(cfg.run.episodes, on_episode=line)
     finally:
         dev.close()
+    args._interrupted = lambda: f"interrupted; {_learn_saved(rt, args.out)}"
     eps = [{k: v for k, v in st.items()} for st in results]
     summary = {"device": args.device, "out": str(args.out), "episodes_run": len(eps),
                "episodes_total": cfg.run.episodes, "target": cfg.target_value, "c_exp": cfg.task.c_exp,
@@ -239,18 +412,33 @@ def _num(x) -> str:
 
 @_guard
 def cmd_run(args) -> int:
-    if not (args.seconds > 0):
-        raise ConfigError(f"--seconds: must be > 0, got {args.seconds}")
+    from ..outputs import check_target, staged_output
+
     if not Path(args.policy).is_file():
         raise ConfigError(f"--policy: {args.policy} is not a file")
-    if Path(args.out).exists() and any(Path(args.out).iterdir()):
-        raise ConfigError(f"--out: {args.out} is not empty; choose a new folder")
+    out = Path(args.out)
+    protect = [args.policy]
+    check_target(out, overwrite=args.overwrite, protect=protect)
     rs, cfg, dev, rt = _setup(args, {"learner.epsilon": 0.0, "run.episode_seconds": float(args.seconds)})
+    args._interrupted = lambda: (f"interrupted during the policy run; nothing was written to {out} (a run is "
+                                 f"saved only when it finishes){_servo_note(rt.servo_neutral_ok)}")
+    args._saved = lambda: f"nothing was written to {out}"
     try:
-        model, _ = rt.load_model(args.policy)
-        st = rt.run_policy(model)
+        try:
+            model, _ = rt.load_model(args.policy)
+        except ConfigError:
+            raise
+        except Exception as e:  # a corrupt, truncated or inconsistent file
+            raise ConfigError(f"--policy: {args.policy} is not a readable acrolearn model file "
+                              f"({type(e).__name__})") from None
+        with staged_output(out, "rig run", overwrite=args.overwrite, protect=protect, checked=True,
+                           config_toml=cfg.to_toml(), extra={"device": args.device, "policy": str(args.policy),
+                                                             "seconds": args.seconds}) as stage:
+            rt.out = stage
+            st = rt.run_policy(model)
     finally:
         dev.close()
+    args._interrupted = lambda: f"interrupted; {out} was written"
     summary = {"device": args.device, "out": str(args.out), "policy": str(args.policy), "seconds": args.seconds,
                **{k: st[k] for k in ("mean_reward", "swing_reward", "hold_reward", "mean_energy", "hold_energy",
                                      "grid_exits", "overruns")}, "target": cfg.target_value}
@@ -269,31 +457,59 @@ def add_experiment_parser(subparsers):
     ex = subparsers.add_parser("experiment", help="the paper's experimental study (ICO_exp, C_fine, ...) on the "
                                                   "digital twin: curves, figures, summary")
     ex.add_argument("--out", default="experiment", help="output folder (default: experiment/)")
-    ex.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
-    ex.add_argument("--runs", type=int, help="runs per experiment (default 2, as in the paper)")
-    ex.add_argument("--episodes", type=int, help="episodes per run (default: the experiment's, 100)")
+    ex.add_argument("--overwrite", action="store_true", help="replace an earlier --out folder of acrolearn's")
+    ex.add_argument("--runs", type=RUNS, help="runs per experiment (default 2, as in the paper)")
+    ex.add_argument("--episodes", type=EPISODES, help="episodes per run (default: the experiment's, 100)")
     ex.add_argument("--only", metavar="NAME,...", help="only these experiments (default: all)")
-    ex.add_argument("--seed", type=int, default=0, help="run r uses exploration seed SEED + r, twin seed twin.seed + r")
+    ex.add_argument("--seed", type=_integer(0, SEED_MAX - 1000), default=0,
+                    help="run r uses exploration seed SEED + r, twin seed twin.seed + r")
     ex.add_argument("--config", help="rig settings TOML under every experiment (see docs/rig.md)")
     ex.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE",
                     help="rig setting for every experiment, over the experiment's own (learn.set.X.Y: training)")
-    ex.add_argument("--workers", type=int, help="processes, one run each (default: all cores)")
+    ex.add_argument("--workers", type=WORKERS, help="processes, one run each (default: all cores)")
     ex.add_argument("--db", help="also record the per-episode results in this results database (DuckDB)")
     ex.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     ex.set_defaults(func=cmd_reproduce_experiment)
     return ex
 
 
-def _check_out(out: Path, overwrite: bool) -> Path:
-    """The staging folder for ``out`` (``.NAME.partial`` beside it, kept to resume), checked before any work."""
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out: {out} exists and is not a directory")
-    if out.exists() and any(out.iterdir()) and not overwrite:
-        raise ConfigError(f"--out: {out} is not empty (choose another folder or pass --overwrite)")
-    parent = out.resolve().parent
-    stage = parent / f".{out.resolve().name}.partial"
-    if not os.access(parent if parent.exists() else parent.parent, os.W_OK):
-        raise ConfigError(f"--out: cannot write to {parent}")
+STAGE_COMMAND = "reproduce experiment"
+PLAN_FILE = "plan.json"
+
+
+def _own_stage(stage: Path, study) -> bool:
+    """Whether ``stage`` is a staging folder of `reproduce experiment`: its manifest says so and it
+    holds nothing but what the command writes there (the plan, one folder per experiment, ...)."""
+    from ..outputs import MANIFEST, read_manifest
+
+    m = read_manifest(stage)
+    if m is None or m.get("command") != STAGE_COMMAND or m.get("stage") is not True:
+        return False
+    known = {MANIFEST, PLAN_FILE, "summary.json", "figures", *study.experiments}
+    return all(p.name in known or (p.name.startswith(".") and p.name.endswith(".tmp")) for p in stage.iterdir())
+
+
+def _check_out(out: Path, overwrite: bool, db, study) -> Path:
+    """The staging folder for ``out`` (``.NAME.partial`` beside it, kept to resume), checked before any work:
+    ``out`` must be new, empty or an earlier output of acrolearn's (with ``--overwrite``), the stage one of
+    acrolearn's, and neither may hold ``--db``."""
+    from ..outputs import check_target
+
+    target = check_target(out, overwrite=overwrite, protect=[db])
+    parent = target.parent
+    stage = parent / f".{target.name}.partial"
+    if stage.is_symlink() or (stage.exists() and not stage.is_dir()):
+        raise OutputError(f"--out: {stage} exists and is not a staging folder of acrolearn's; move it away")
+    if stage.exists() and not _own_stage(stage, study):
+        raise OutputError(f"--out: {stage} exists and was not written by `acrolearn {STAGE_COMMAND}` (or holds "
+                          f"other files); move it away")
+    if db is not None and (stage == Path(db).resolve() or stage in Path(db).resolve().parents):
+        raise OutputError(f"--db: {db} lies inside the staging folder {stage}; choose another place")
+    probe = parent
+    while not probe.exists():
+        probe = probe.parent
+    if not os.access(probe, os.W_OK):
+        raise OutputError(f"--out: cannot write to {probe}")
     return stage
 
 
@@ -311,14 +527,6 @@ def cmd_reproduce_experiment(args) -> int:
         study = load_study()
         names = parse_only(study, args.only)
         runs = study.runs if args.runs is None else args.runs
-        if runs < 1:
-            raise ConfigError(f"--runs: must be an integer >= 1, got {runs}")
-        if args.episodes is not None and args.episodes < 1:
-            raise ConfigError(f"--episodes: must be an integer >= 1, got {args.episodes}")
-        if args.workers is not None and args.workers < 1:
-            raise ConfigError(f"--workers: must be an integer >= 1, got {args.workers}")
-        if args.seed < 0:
-            raise ConfigError(f"--seed: must be an integer >= 0, got {args.seed}")
         over = {}
         for item in args.set or []:
             k, v = parse_override(item)
@@ -328,54 +536,80 @@ def cmd_reproduce_experiment(args) -> int:
         base = load_settings(args.config)
         the_plan = plan(study, names, runs, args.episodes, args.seed, base, over)
         out = Path(args.out)
-        stage = _check_out(out, args.overwrite)
-    except ConfigError as e:
+        stage = _check_out(out, args.overwrite, args.db, study)
+    except (ConfigError, OutputError) as e:
         return _err(str(e), 2)
     store = None
-    if args.db:
-        from ..store import Store, StoreInputError, StoreRuntimeError
-
-        try:
-            store = Store(args.db)
-        except (StoreInputError, StoreRuntimeError) as e:
-            return _err(str(e), 2 if isinstance(e, StoreInputError) else 1)
     try:
-        return _run_experiment(args, study, names, the_plan, out, stage, store, t0)
+        with _sigterm_raises():
+            if args.db:
+                from ..store import Store, StoreInputError, StoreRuntimeError
+
+                try:
+                    store = Store(args.db)
+                except (StoreInputError, StoreRuntimeError) as e:
+                    return _err(str(e), 2 if isinstance(e, StoreInputError) else 1)
+            return _run_experiment(args, study, names, the_plan, out, stage, store, t0)
+    except KeyboardInterrupt as e:  # Ctrl-C or SIGTERM: the finished runs stay in the stage
+        kept = (f"the finished runs are kept in {stage}; rerun the same command to resume" if stage.exists()
+                else "nothing was written")
+        return _err(f"interrupted; {kept}", _signal_code(e))
     finally:
         if store is not None:
             store.close()
 
 
-def _run_experiment(args, study, names, the_plan, out, stage, store, t0) -> int:
+def _start_stage(stage: Path, text: str):
+    """Create the stage (its manifest says whose it is, ``plan.json`` what it holds), or keep it to
+    resume when it holds the same plan; a stage of another plan (checked to be acrolearn's) is replaced."""
     import shutil
+
+    from ..outputs import write_file_atomic, write_manifest
+
+    plan_file = stage / PLAN_FILE
+    if stage.exists():
+        try:
+            same = plan_file.read_text() == text
+        except OSError:
+            same = False
+        if same:
+            print(f"resuming from {stage} (runs finished there are kept)", file=sys.stderr)
+            return
+        shutil.rmtree(stage)  # checked by _check_out: acrolearn's, holding only what it writes
+    stage.mkdir(parents=True)
+    write_manifest(stage, STAGE_COMMAND, extra={"stage": True})
+    write_file_atomic(plan_file, text)
+
+
+def _run_experiment(args, study, names, the_plan, out, stage, store, t0) -> int:
     import time
 
     from .devices import DEVICE_ERRORS
     from .experiment import (collect, db_rows, episodes_csv, experiment_config, jobs_for, run_jobs, summarize)
-    from .runtime import RigStop
+    from .runtime import RigInterrupted, RigStop
     from .settings import from_dict
 
-    plan_file = stage / "plan.json"
+    plan_file = stage / PLAN_FILE
     text = json.dumps(the_plan, sort_keys=True)
     try:
-        if stage.exists() and (not plan_file.exists() or plan_file.read_text() != text):
-            shutil.rmtree(stage)
-        if stage.exists():
-            print(f"resuming from {stage} (runs finished there are kept)", file=sys.stderr)
-        stage.mkdir(parents=True, exist_ok=True)
-        plan_file.write_text(text)
+        _start_stage(stage, text)
     except OSError as e:
         return _err(f"--out: cannot write {stage} ({e.strerror or e})", 1)
     jobs = jobs_for(study, the_plan, stage)
     workers = args.workers or os.cpu_count() or 1
     print(f"reproduce experiment: {', '.join(names)}; {the_plan['runs']} run(s) each, {len(jobs)} runs on the twin "
           f"(simulated clock), {min(workers, len(jobs))} worker(s); staging in {stage}", file=sys.stderr)
+    kept = f"finished runs are kept in {stage}; run the same command to resume"
     try:
         results = run_jobs(jobs, workers)
+    except RigInterrupted as e:
+        return _err(f"interrupted; the {kept}", _signal_code(e))
     except (RigStop, *DEVICE_ERRORS) as e:
-        return _err(f"{e} (finished runs are kept in {stage}; run the same command to resume)", 1)
-    except (ConfigError, RuntimeError, OSError) as e:
-        return _err(f"{str(e).splitlines()[0]} (finished runs are kept in {stage}; run the same command to resume)", 1)
+        return _err(f"{e} ({kept})", 1)
+    except OSError as e:
+        return _err(f"{_oserror(e)} ({kept})", 1)
+    except (ConfigError, RuntimeError) as e:
+        return _err(f"{str(e).splitlines()[0]} ({kept})", 1)
     run_wall = time.perf_counter() - t0
     grouped = collect(results)
     summ = summarize(study, the_plan, grouped)
@@ -419,10 +653,23 @@ def _run_experiment(args, study, names, the_plan, out, stage, store, t0) -> int:
         summary["wall_seconds"] = round(time.perf_counter() - t0, 1)
         summary["run_wall_seconds"] = round(run_wall, 1)
         (stage / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False) + "\n")
-        plan_file.unlink()
-        from ..artifacts import finish_out
+        from ..outputs import commit_stage
 
-        finish_out(stage, out)
+        try:
+            plan_file.unlink()
+            commit_stage(stage, out, STAGE_COMMAND, overwrite=args.overwrite, protect=[args.db],
+                         extra={"runs": the_plan["runs"], "episodes": the_plan["episodes"],
+                                "seed": the_plan["seed"], "experiments": names})
+        except BaseException:
+            # still a stage of acrolearn's that the next start resumes
+            from ..outputs import write_file_atomic, write_manifest
+
+            with contextlib.suppress(OSError):
+                write_manifest(stage, STAGE_COMMAND, extra={"stage": True})
+                write_file_atomic(plan_file, text)
+            raise
+    except OutputError as e:  # --out changed meanwhile (a file appeared in it)
+        return _err(f"{e} (the results are kept in {stage}; run the same command to write them)", 2)
     except Exception as e:  # disk full, a locked database
         return _err(f"writing results failed: {str(e).splitlines()[0]} (the runs are kept in {stage}; run the "
                     f"same command to write them)", 1)

@@ -286,12 +286,17 @@ def cmd_calibrate(args) -> int:
         # staged: both files appear together or not at all (a full disk leaves nothing behind)
         with staged_output(out_dir, "rig calibrate", overwrite=args.overwrite, checked=True,
                            extra={"device": args.device, "c_exp": res.c_exp}) as stage:
-            with open(stage / "swing.csv", "w") as f:
-                f.write("t,theta,theta_d" + (",true_theta,true_theta_d" if tth else "") + "\n")
-                for i in range(len(t)):
-                    row = [t[i], th[i], om[i]] + ([tth[i], tom[i]] if tth else [])
-                    f.write(",".join(f"{x:.6f}" for x in row) + "\n")
-            (stage / "calibration.json").write_text(json.dumps(out, indent=2) + "\n")
+            name = "swing.csv"
+            try:
+                with open(stage / name, "w") as f:
+                    f.write("t,theta,theta_d" + (",true_theta,true_theta_d" if tth else "") + "\n")
+                    for i in range(len(t)):
+                        row = [t[i], th[i], om[i]] + ([tth[i], tom[i]] if tth else [])
+                        f.write(",".join(f"{x:.6f}" for x in row) + "\n")
+                name = "calibration.json"
+                (stage / name).write_text(json.dumps(out, indent=2) + "\n")
+            except OSError as e:
+                raise OSError(e.errno, e.strerror, str(out_dir / name)) from None
         args._saved = None
         args._interrupted = lambda: f"interrupted; {out_dir} was written"
     if args.json:
@@ -338,8 +343,12 @@ def _learn_saved(rt, out) -> str:
     if n is None:
         return f"nothing was appended to {out}{servo}"
     if n == 0:
-        return f"no episode is saved yet (the step log so far is in {out}); rerun the same command to start{servo}"
-    return (f"the step log and the model of episodes 1-{n} are in {out}; rerun the same command to resume"
+        from .runtime import LOG_NAME
+
+        log = f" (the step log so far is in {out})" if (Path(out) / LOG_NAME).exists() else ""
+        return f"no episode is saved yet{log}; rerun the same command to start{servo}"
+    eps = "episode 1" if n == 1 else f"episodes 1-{n}"
+    return (f"the step log and the model of {eps} are in {out}; rerun the same command to resume"
             f"{servo}")
 
 

@@ -181,6 +181,18 @@ def test_rig_learn_refuses_an_unreadable_model_and_appends_nothing(damage, capsy
     code, out, err = run(learn(d, 2), capsys)
     assert code == 2 and one_line(err) and str(model) in err and "--out" in err, err
     assert (d / R.LOG_NAME).read_bytes() == log
+    r = tmp_path / "run"  # the same file as a policy
+    code, out, err = run(["rig", "run", "--policy", str(model), "--seconds", "2", "--out", str(r), *SHORT], capsys)
+    assert code == 2 and one_line(err) and str(model) in err and "--policy" in err and not r.exists(), err
+
+
+def test_rig_learn_resumes_past_a_temporary_file_that_a_kill_left(capsys, tmp_path):
+    d = tmp_path / "learn"
+    assert run(learn(d, 1), capsys)[0] == 0
+    (d / f".{R.MODEL_NAME}.k1ll3d.tmp").write_bytes(b"half a model")  # SIGKILL inside the atomic write
+    code, out, err = run(learn(d, 2), capsys)
+    assert code == 0 and "resuming after episode 1" in err, err
+    assert sorted(p.name for p in d.iterdir()) == [MANIFEST, R.MODEL_NAME, R.LOG_NAME]
 
 
 def test_rig_run_and_calibrate_keep_a_users_files(capsys, tmp_path):

@@ -435,8 +435,9 @@ def cmd_run(args) -> int:
     try:
         try:
             model, _ = rt.load_model(args.policy)
-        except ConfigError:
-            raise
+        except ConfigError as e:
+            msg = str(e).removeprefix("policy: ")
+            raise ConfigError(f"--policy: {msg if str(args.policy) in msg else f'{args.policy}: {msg}'}") from None
         except Exception as e:  # a corrupt, truncated or inconsistent file
             raise ConfigError(f"--policy: {args.policy} is not a readable acrolearn model file "
                               f"({type(e).__name__})") from None

@@ -249,8 +249,8 @@ def test_reproduce_experiment_keeps_a_users_files(capsys, tmp_path):
         assert code == 2 and one_line(err) and "was not written by acrolearn" in err
     assert [p.name for p in mine.iterdir()] == ["keep.txt"] and sorted(os.listdir(tmp_path)) == ["exp"]
     # the --db inside --out is refused
-    code, out, err = run([*base[:-6], "--out", str(tmp_path / "new"), "--db", str(tmp_path / "new" / "r.duckdb"), *SHORT],
-                         capsys)
+    new = tmp_path / "new"
+    code, out, err = run([*base[:-6], "--out", str(new), "--db", str(new / "r.duckdb"), *SHORT], capsys)
     assert code == 2 and one_line(err) and "which this command uses" in err and not (tmp_path / "new").exists()
 
 
@@ -403,3 +403,36 @@ def test_a_file_size_limit_under_the_calibration_files(tmp_path):
     assert p.returncode == 1 and one_line(p.stderr), p.stderr
     assert f"cannot write {c / 'swing.csv'}: File too large; nothing was written to {c}" in p.stderr
     assert os.listdir(tmp_path) == []  # no swing.csv cut short, no staging folder
+
+
+def test_reproduce_experiment_sigterm_stops_the_workers_runs(tmp_path):
+    """Two worker processes: SIGTERM to the whole process group while both runs are in flight
+    (their step logs exist) ends every run safely, exit 143, the stage kept to resume."""
+    import time
+
+    argv = ["reproduce", "experiment", "--only", "ICO_exp", "--runs", "2", "--episodes", "500", "--workers", "2",
+            "--out", str(tmp_path / "exp"), *SHORT]
+    code = ("import sys\nif __name__ == '__main__':\n    from acrolearn.rig.cli import main\n"
+            f"    sys.exit(main({argv!r}))\n")
+    script = tmp_path / "run.py"
+    script.write_text(code)
+    env = {**os.environ, "PYTHONPATH": SRC, "ACROLEARN_DISABLE_JIT": "1"}
+    p = subprocess.Popen([sys.executable, str(script)], stderr=subprocess.PIPE, text=True, env=env,
+                         start_new_session=True)
+    stage = tmp_path / ".exp.partial"
+    logs = [stage / "ICO_exp" / f"run-00{r}" / R.LOG_NAME for r in (0, 1)]
+    t0 = time.monotonic()
+    while not all(f.exists() for f in logs) and p.poll() is None and time.monotonic() - t0 < 60:
+        time.sleep(0.05)
+    assert p.poll() is None
+    os.killpg(p.pid, signal.SIGTERM)
+    try:
+        err = p.communicate(timeout=30)[1]
+    except subprocess.TimeoutExpired:
+        os.killpg(p.pid, signal.SIGKILL)
+        raise
+    assert p.returncode == 143 and one_line(err), err
+    assert f"the finished runs are kept in {stage}" in err and read_manifest(stage)["stage"] is True
+    for f in logs:  # each run stopped safely: its log ends with a stop line
+        assert complete_lines(f)[-1]["type"] == "stop"
+    os.unlink(script)

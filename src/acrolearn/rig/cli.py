@@ -100,7 +100,8 @@ def add_rig_parser(subparsers, parser_class=argparse.ArgumentParser):
     ca.set_defaults(func=cmd_calibrate)
     le = rsub.add_parser("learn", help="the paper's ICO_exp: learn energy control on the rig or the twin")
     _common(le)
-    le.add_argument("--episodes", type=EPISODES, help="episodes to reach (default run.episodes = 100); resumes a folder")
+    le.add_argument("--episodes", type=EPISODES,
+                    help="episodes to reach (default run.episodes = 100); resumes a folder")
     le.add_argument("--seed", type=SEED, help="exploration seed")
     le.add_argument("--out", required=True, help="folder: steps.jsonl (every step), model.npz (resumable); a new "
                                                  "or empty folder, or one of `rig learn` with the same settings")

@@ -17,12 +17,15 @@ noise seed ``twin.seed + r`` (run 0 is ``acrolearn rig learn --device twin --see
 
 from __future__ import annotations
 
+import contextlib
 import gzip
 import json
 import math
 import os
 import shutil
+import signal
 import sys
+import threading
 import time
 import tomllib
 from dataclasses import asdict, dataclass, field
@@ -164,6 +167,10 @@ def run_job(job: dict) -> dict:
     done = d / RUN_FILE
     if done.exists():
         return json.loads(done.read_text())
+    if _STOP.is_set():
+        from .runtime import RigInterrupted
+
+        raise RigInterrupted("interrupted by SIGTERM", "SIGTERM")
     d.mkdir(parents=True, exist_ok=True)
     rs = from_dict(job["rig_settings"])
     exp = Experiment(**job["experiment"])
@@ -187,6 +194,7 @@ def run_job(job: dict) -> dict:
         dev = open_devices(rs, "twin", cfg)
         try:
             rt = RigRuntime(rs, cfg, dev, out=d, seed=job["seed"], echo=say)
+            rt.stop_flag = _STOP
             rt.learn(cfg.run.episodes, on_episode=line)
         finally:
             dev.close()
@@ -258,6 +266,36 @@ def jobs_for(study: Study, the_plan: dict, stage: Path, echo: bool = True) -> li
     return jobs
 
 
+_STOP = threading.Event()  # in a worker: the parent asked every run to stop (Ctrl-C or SIGTERM there)
+
+
+def _worker_init(stop):
+    """A worker ignores SIGINT outside a run (a run's runtime catches it and SIGTERM: safe stop, the
+    run's exception goes back to the parent); Ctrl-C reaches the parent, which stops the runs in
+    flight through ``stop`` (a multiprocessing Event), watched here by a thread that sets
+    :data:`_STOP`, which the runtime checks at every tick."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def watch():
+        stop.wait()
+        _STOP.set()
+
+    threading.Thread(target=watch, name="stop-watch", daemon=True).start()
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """SIGINT ignored while the pool spawns its workers (they inherit it through exec)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 def run_jobs(jobs: list[dict], workers: int = 1) -> list[dict]:
     """Run the jobs (in this process when ``workers`` is 1, else in a spawn pool)."""
     if workers <= 1 or len(jobs) <= 1:
@@ -265,11 +303,17 @@ def run_jobs(jobs: list[dict], workers: int = 1) -> list[dict]:
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
-    ex = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=mp.get_context("spawn"))
+    ctx = mp.get_context("spawn")
+    stop = ctx.Event()
+    ex = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx, initializer=_worker_init,
+                             initargs=(stop,))
     try:
-        futs = [ex.submit(run_job, j) for j in jobs]
+        with _sigint_ignored():  # the workers start with SIGINT ignored: a Ctrl-C now leaves no traceback there
+            futs = [ex.submit(run_job, j) for j in jobs]
         out = [f.result() for f in futs]
-    except BaseException:
+    except BaseException as e:
+        if isinstance(e, KeyboardInterrupt):  # Ctrl-C or SIGTERM here: each run in flight stops safely now
+            stop.set()
         ex.shutdown(wait=True, cancel_futures=True)
         raise
     ex.shutdown(wait=True)

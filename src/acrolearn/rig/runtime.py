@@ -250,6 +250,7 @@ class RigRuntime:
         self.log: StepLog | None = None
         self.seed = cfg.run.seed if seed is None else seed
         self._stop_signal: str | None = None
+        self.stop_flag = None  # an object with is_set() (threading.Event): set, the runtime stops as on SIGTERM
         # compute times [s], device I/O excluded: the filter per tick; policy, setpoint, servo
         # write, discretisation and reward per decision
         self.compute_tick: list[float] = []
@@ -279,8 +280,8 @@ class RigRuntime:
 
     def tick(self):
         """One IMU period: wait for the deadline, read, filter.  Returns the lateness [s]."""
-        if self._stop_signal:
-            raise Interrupted(self._stop_signal)
+        if self._stop_signal or (self.stop_flag is not None and self.stop_flag.is_set()):
+            raise Interrupted(self._stop_signal or "SIGTERM")
         over0 = self.loop.overruns
         late = self.loop.wait()
         self.episode_overruns += self.loop.overruns - over0
@@ -660,8 +661,8 @@ class RigRuntime:
                 results.append(st)
                 if on_episode:
                     on_episode(st)
-                if self._stop_signal:  # a signal since the last tick: stop here, everything is saved
-                    raise Interrupted(self._stop_signal)
+                if self._stop_signal or (self.stop_flag is not None and self.stop_flag.is_set()):
+                    raise Interrupted(self._stop_signal or "SIGTERM")  # since the last tick: everything is saved
             self._write({"type": "done", "episodes": total})
         return results
 

@@ -330,6 +330,22 @@ def test_rig_run_ctrl_c_exits_130_and_writes_nothing(capsys, tmp_path, monkeypat
     assert neutral_last(devices[-1]) and sorted(os.listdir(tmp_path)) == ["learn"]
 
 
+def test_rig_calibrate_ctrl_c_during_the_swing_exits_130_and_writes_nothing(capsys, tmp_path, monkeypatch, devices):
+    from acrolearn.rig import calibration
+
+    def swing(rt, seconds):
+        for _ in range(50):
+            rt.tick()
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(calibration, "record_free_swing", swing)
+    c = tmp_path / "cal"
+    code, out, err = run(["rig", "calibrate", "--device", "twin", "--seconds", "8", "--out", str(c)], capsys)
+    assert code == 130 and one_line(err), err
+    assert "interrupted during the calibration; nothing was written (servo at neutral)" in err
+    assert neutral_last(devices[-1]) and os.listdir(tmp_path) == []
+
+
 def test_reproduce_experiment_ctrl_c_keeps_its_stage_and_resumes(capsys, tmp_path, monkeypatch):
     out = tmp_path / "exp"
     argv = ["reproduce", "experiment", "--only", "ICO_exp", "--runs", "2", "--episodes", "1", "--workers", "1",

@@ -2,8 +2,17 @@
 
 :func:`add_rig_parser` adds the ``rig`` command to the main parser; :func:`main` runs it
 alone (``python -m acrolearn.rig.cli rig check --device twin``).  Exit codes as the main
-CLI: 0 done, 2 bad input (one line naming the field and what is allowed), 1 a failure at
-run time (a device not answering, a refused calibration, a safe stop; one line).
+CLI: 0 done, 2 bad input (one line naming the field and what is allowed: options are checked
+at parse time, output folders before any work), 1 a failure at run time (a device not
+answering, a refused calibration, a safe stop, a full disk; one line), 130 Ctrl-C and 143
+SIGTERM (the servo to neutral first; one line saying what is saved).
+
+Output folders follow :mod:`acrolearn.outputs`: ``rig run`` and ``rig calibrate`` write a
+staged folder that appears whole or not at all and replaces only an earlier one of
+acrolearn's, with ``--overwrite``; ``rig learn`` writes in place into a new or empty folder,
+or resumes one whose manifest names ``rig learn`` with the same settings;
+``reproduce experiment`` keeps its resumable stage ``.NAME.partial`` (its manifest marks it
+as acrolearn's) and moves it into place under the same rule.
 """
 
 from __future__ import annotations

@@ -439,8 +439,8 @@ def cmd_run(args) -> int:
     protect = [args.policy]
     check_target(out, overwrite=args.overwrite, protect=protect)
     rs, cfg, dev, rt = _setup(args, {"learner.epsilon": 0.0, "run.episode_seconds": float(args.seconds)})
-    args._interrupted = lambda: (f"interrupted during the policy run; nothing was written to {out} (a run is "
-                                 f"saved only when it finishes){_servo_note(rt.servo_neutral_ok)}")
+    args._interrupted = lambda: (f"interrupted during the policy run; nothing was written to {out}, a run is "
+                                 f"saved only when it finishes{_servo_note(rt.servo_neutral_ok)}")
     args._saved = lambda: f"nothing was written to {out}"
     try:
         try:

@@ -29,10 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import ConfigError, parse_override
+from ..config import ConfigError, RunParams, parse_override
+from ..domains import WORKERS as WORKER_DOMAIN
+from ..domains import Domain, Limit, arg_type
 from ..outputs import OutputError
 
-SEED_MAX = 2**32 - 1
 
 
 def _err(msg: str, code: int) -> int:
@@ -41,48 +42,17 @@ def _err(msg: str, code: int) -> int:
 
 
 # ----------------------------------------------------------------------------- option types
-def _real(lo: float | None = None, hi: float | None = None, lo_open: bool = False):
-    """An argparse type: a finite number in [lo, hi] (``lo_open``: > lo); anything else is refused
-    at parse time (one line naming the option, exit 2)."""
-    parts = [f"> {lo:g}" if lo_open else f">= {lo:g}"] if lo is not None else []
-    parts += [f"<= {hi:g}"] if hi is not None else []
-    allowed = "a finite number" + (f" {' and '.join(parts)}" if parts else "")
-
-    def real(text: str) -> float:
-        try:
-            x = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be {allowed}, got {text!r}") from None
-        if not math.isfinite(x) or (lo is not None and (x <= lo if lo_open else x < lo)) or \
-                (hi is not None and x > hi):
-            raise argparse.ArgumentTypeError(f"must be {allowed}, got {text}")
-        return x
-
-    real.__name__ = "number"
-    return real
-
-
-def _integer(lo: int, hi: int):
-    """An argparse type: an integer in [lo, hi]."""
-    def integer(text: str) -> int:
-        try:
-            x = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be an integer >= {lo} and <= {hi}, got {text!r}") from None
-        if not lo <= x <= hi:
-            raise argparse.ArgumentTypeError(f"must be an integer >= {lo} and <= {hi}, got {x}")
-        return x
-
-    integer.__name__ = "integer"
-    return integer
-
-
-EPISODES = _integer(1, 1_000_000)
-SEED = _integer(0, SEED_MAX)
-RUNS = _integer(1, 1000)
-WORKERS = _integer(1, 1024)
-RUN_SECONDS = _real(0.0, 86_400.0, lo_open=True)  # a policy run: up to a day
-SWING_SECONDS = _real(0.0, 3600.0, lo_open=True)  # a free swing: up to an hour
+# Every numeric option is parsed against a declared domain (acrolearn.domains): one line naming
+# the option and what is allowed, exit 2, at parse time; 0 is a value, never "not given".
+RIG_SEED_MAX = Limit(2**32 - 1, "RIG_SEED_MAX")  # the twin's and the Pi's seeds are uint32
+EPISODES = arg_type((RunParams, "episodes"))
+SEED = arg_type(Domain("int", lo=0, hi=RIG_SEED_MAX))
+EXPERIMENT_SEED = arg_type(Domain("int", lo=0, hi=Limit(RIG_SEED_MAX - 1000, "RIG_SEED_MAX - 1000"),
+                                  note="(each run adds its index)"))
+RUNS = arg_type(Domain("int", lo=1, hi=Limit(1000, "MAX_EXPERIMENT_RUNS")))
+WORKERS = arg_type(WORKER_DOMAIN)
+RUN_SECONDS = arg_type(Domain("float", lo=0, lo_open=True, hi=Limit(86_400, "MAX_RUN_SECONDS, a day")))
+SWING_SECONDS = arg_type(Domain("float", lo=0, lo_open=True, hi=Limit(3600, "MAX_SWING_SECONDS, an hour")))
 
 
 def _common(p):
@@ -481,7 +451,7 @@ def add_experiment_parser(subparsers):
     ex.add_argument("--runs", type=RUNS, help="runs per experiment (default 2, as in the paper)")
     ex.add_argument("--episodes", type=EPISODES, help="episodes per run (default: the experiment's, 100)")
     ex.add_argument("--only", metavar="NAME,...", help="only these experiments (default: all)")
-    ex.add_argument("--seed", type=_integer(0, SEED_MAX - 1000), default=0,
+    ex.add_argument("--seed", type=EXPERIMENT_SEED, default=0,
                     help="run r uses exploration seed SEED + r, twin seed twin.seed + r")
     ex.add_argument("--config", help="rig settings TOML under every experiment (see docs/rig.md)")
     ex.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE",

@@ -75,6 +75,42 @@ def _staged(out, command: str, *, overwrite: bool = False, option: str = "--out"
                          extra=extra, checked=True, state=state)
 
 
+class _Saved:
+    """What a writing command has saved so far, for the one line of an interrupt or fault.
+
+    ``db_text(items)`` words what reached ``--db`` (``items``: what the command appended
+    to :attr:`items` after each database write); :attr:`state` is handed to
+    :func:`acrolearn.outputs.staged_output`, which sets ``state["written"]`` once ``--out``
+    is in place.  The text never claims more than what is on disk.
+    """
+
+    def __init__(self, out, db_text):
+        self.out, self.db_text = out, db_text
+        self.items: list = []
+        self.state: dict = {}
+
+    def __str__(self) -> str:
+        written = self.state.get("written", False)
+        parts = [self.db_text(self.items)] if self.items else []
+        if self.out is not None:
+            parts.append(f"{self.out} written" if written else f"--out {self.out} not written")
+        return ", ".join(parts) if self.items or written else "nothing written"
+
+
+def _fault(e: BaseException, saved: _Saved) -> int:
+    """Exit code and one line for an interrupt (130/143), a changed target (2), a database
+    fault (1) or a failed write (1), each saying what was saved."""
+    from .outputs import OutputError
+
+    if isinstance(e, STOPPED):
+        return _stopped(e, str(saved))
+    if isinstance(e, OutputError):  # the target changed while the command ran
+        return _err(f"{e} ({saved})", 2)
+    if isinstance(e, OSError):  # disk full, file-size limit
+        return _err(f"writing {saved.out} failed: {_first_line(e)}; {saved}", 1)
+    return _err(f"{e}; {saved}", 1)  # StoreRuntimeError
+
+
 def _check_out(out, *, overwrite: bool = False, option: str = "--out", protect=()):
     """Check ``out`` before any work (:func:`acrolearn.outputs.check_target`); OutputError if unusable."""
     from .outputs import check_target
@@ -145,17 +181,11 @@ def cmd_train(args) -> int:
         return code
     workers = args.workers or default_workers()
     total = cfg.run.runs * cfg.run.episodes
-    saved, state = [], {}
-
-    def what_saved():
-        parts = [f"{len(saved)} of {cfg.run.runs} runs saved in {args.db}"] if saved else []
-        if args.out is not None:
-            parts.append(f"{args.out} written" if state.get("written") else f"--out {args.out} not written")
-        return ", ".join(parts) if saved or state.get("written") else "nothing written"
+    saved = _Saved(args.out, lambda items: f"{len(items)} of {cfg.run.runs} runs saved in {args.db}")
 
     try:
         with _staged(args.out, "train", overwrite=args.overwrite, protect=protect, config_toml=cfg.to_toml(),
-                     state=state) as stage:
+                     state=saved.state) as stage:
             t0 = time.perf_counter()
             results = _train_with_progress(cfg, workers, total, quiet=args.quiet)
             summary = _train_summary(args, cfg, results, time.perf_counter() - t0, workers, encoded_states, summarize)
@@ -166,19 +196,13 @@ def cmd_train(args) -> int:
                                          cfg.run.runs, members + _train_members(store, cfg))
                     for r in results:
                         summary["config_id"] = store.write_run(cfg, r, backend="local", replace=True)
-                        saved.append(r.run)
+                        saved.items.append(r.run)
             if stage is not None:
                 from .artifacts import write_run_dir
 
                 write_run_dir(stage, cfg, results, summary)
-    except STOPPED as e:
-        return _stopped(e, what_saved())
-    except OutputError as e:  # the target changed while training
-        return _err(f"{e} ({what_saved()})", 2)
-    except StoreRuntimeError as e:
-        return _err(f"{e}; {what_saved()}", 1)
-    except OSError as e:  # disk full, file-size limit
-        return _err(f"writing {args.out} failed: {_first_line(e)}; {what_saved()}", 1)
+    except (*STOPPED, OutputError, StoreRuntimeError, OSError) as e:
+        return _fault(e, saved)
     finally:
         if store is not None:
             store.close()
@@ -652,10 +676,10 @@ def cmd_simulate(args) -> int:
     except (ConfigError, OutputError) as e:
         return _err(str(e), 2)
     a = cfg.energy_coefficient
-    state = {}
+    saved = _Saved(args.out, None)  # no database: "written" or "nothing written"
     try:
         with _staged(args.out, "simulate", overwrite=args.overwrite, protect=[args.policy],
-                     config_toml=cfg.to_toml(), state=state) as stage:
+                     config_toml=cfg.to_toml(), state=saved.state) as stage:
             rng = np.random.default_rng(args.seed)
             tr = simulate(ctrl, cfg, args.seconds, h0=args.h0 * a, rng=rng)
             m = metrics(tr, cfg.target_value, a, args.seconds / 2)
@@ -664,12 +688,8 @@ def cmd_simulate(args) -> int:
                        "seed": args.seed, **m}
             if stage is not None:
                 _write_simulation(stage, args, cfg, tr, summary)
-    except STOPPED as e:
-        return _stopped(e, f"{args.out} written" if state.get("written") else "nothing written")
-    except OutputError as e:
-        return _err(str(e), 2)
-    except OSError as e:
-        return _err(f"writing {args.out} failed: {_first_line(e)}; nothing written", 1)
+    except (*STOPPED, OutputError, OSError) as e:
+        return _fault(e, saved)
     if args.json:
         print(json.dumps(summary))
     else:
@@ -753,13 +773,7 @@ def cmd_robustness(args) -> int:
         _check_out(args.out, overwrite=args.overwrite, protect=protect)  # before training the learners
     except (ConfigError, OutputError) as e:
         return _err(str(e), 2)
-    saved, state = [], {}
-
-    def what_saved():
-        parts = [f"the robustness rows are saved in {args.db}"] if saved else []
-        if args.out is not None:
-            parts.append(f"{args.out} written" if state.get("written") else f"--out {args.out} not written")
-        return ", ".join(parts) if saved or state.get("written") else "nothing written"
+    saved = _Saved(args.out, lambda items: f"the robustness rows are saved in {args.db}")
 
     store = None
     try:
@@ -767,7 +781,7 @@ def cmd_robustness(args) -> int:
         store, code = _open_store(args.db)
         if code is not None:
             return code
-        with _staged(args.out, "robustness", overwrite=args.overwrite, protect=protect, state=state) as stage:
+        with _staged(args.out, "robustness", overwrite=args.overwrite, protect=protect, state=saved.state) as stage:
             res = run(ctrls, args.perturbation, seeds=args.seeds, seconds=args.seconds,
                       last_seconds=min(args.last_seconds, args.seconds), workers=args.workers)
             summary = {**provenance(), "seeds": args.seeds, "seconds": args.seconds,
@@ -775,21 +789,15 @@ def cmd_robustness(args) -> int:
             if store is not None:
                 with store:
                     store.write_robustness(res)
-                    saved.append(True)
+                    saved.items.append(True)
             if stage is not None:
                 summary["figures"] = figures(res, stage)
                 (stage / "robustness.json").write_text(json.dumps({**summary, "std": res["std"], "rows": res["rows"]},
                                                                   indent=1) + "\n")
     except ConfigError as e:
         return _err(str(e), 2)
-    except STOPPED as e:
-        return _stopped(e, what_saved())
-    except OutputError as e:
-        return _err(f"{e} ({what_saved()})", 2)
-    except StoreRuntimeError as e:
-        return _err(f"{e}; {what_saved()}", 1)
-    except OSError as e:  # disk full, file-size limit
-        return _err(f"writing {args.out} failed: {_first_line(e)}; {what_saved()}", 1)
+    except (*STOPPED, OutputError, StoreRuntimeError, OSError) as e:
+        return _fault(e, saved)
     finally:
         if store is not None:
             store.close()
@@ -859,16 +867,11 @@ def compare_cli(args) -> tuple[int, dict | None]:
         ov["run.episodes"] = args.episodes
     if args.episode_seconds is not None:
         ov["run.episode_seconds"] = args.episode_seconds
-    out, saved, state = {}, [], {}
-
-    def what_saved():
-        parts = [f"the comparison of the {' and '.join(saved)} actuator saved in {args.db}"] if saved else []
-        if args.out is not None:
-            parts.append(f"{args.out} written" if state.get("written") else f"--out {args.out} not written")
-        return ", ".join(parts) if saved or state.get("written") else "nothing written"
+    out = {}
+    saved = _Saved(args.out, lambda items: f"the comparison of the {' and '.join(items)} actuator saved in {args.db}")
 
     try:
-        with _staged(args.out, command, overwrite=args.overwrite, protect=[args.db], state=state,
+        with _staged(args.out, command, overwrite=args.overwrite, protect=[args.db], state=saved.state,
                      extra={"actuators": acts}) as stage:
             for act in acts:
                 t0 = time.perf_counter()
@@ -881,21 +884,15 @@ def compare_cli(args) -> tuple[int, dict | None]:
                     res["figures"] = figures(res, stage)
                 if store is not None:
                     store.write_comparison(res)
-                    saved.append(act)
+                    saved.items.append(act)
                 out[act] = res
             summary = {**provenance(), "actuators": acts,
                        **{act: {"gains": r["gains"], "train_final_lc30": r["train_final_lc30"],
                                 "metrics": r["metrics"], "wall_seconds": r["wall_seconds"]} for act, r in out.items()}}
             if stage is not None:
                 (stage / "metrics.json").write_text(json.dumps(summary, indent=1) + "\n")
-    except STOPPED as e:
-        return _stopped(e, what_saved()), None
-    except OutputError as e:
-        return _err(f"{e} ({what_saved()})", 2), None
-    except StoreRuntimeError as e:
-        return _err(f"{e}; {what_saved()}", 1), None
-    except OSError as e:  # disk full, file-size limit
-        return _err(f"writing {args.out} failed: {_first_line(e)}; {what_saved()}", 1), None
+    except (*STOPPED, OutputError, StoreRuntimeError, OSError) as e:
+        return _fault(e, saved), None
     finally:
         if store is not None:
             store.close()
@@ -1011,17 +1008,11 @@ def cmd_reproduce_rotation(args) -> int:
     store, code = _open_store(args.db)
     if code is not None:
         return code
-    saved, state = [], {}
-
-    def what_saved():
-        parts = [f"{len(saved)} of {args.runs} runs saved in {args.db}"] if saved else []
-        if args.out is not None:
-            parts.append(f"{args.out} written" if state.get("written") else f"--out {args.out} not written")
-        return ", ".join(parts) if saved or state.get("written") else "nothing written"
+    saved = _Saved(args.out, lambda items: f"{len(items)} of {args.runs} runs saved in {args.db}")
 
     try:
         with _staged(args.out, "reproduce rotation", overwrite=args.overwrite, protect=[args.db],
-                     config_toml=rcfg.to_toml(), state=state) as stage:
+                     config_toml=rcfg.to_toml(), state=saved.state) as stage:
             res = run_rotation(args.runs, args.actuator, ov, args.workers)
             cfg = res["config"]
             s = {**provenance(), "actuator": args.actuator, **summary(res)}
@@ -1031,20 +1022,14 @@ def cmd_reproduce_rotation(args) -> int:
                                          cfg.run.runs, [(cfg.name, cfg)])
                     for r in res["results"]:
                         store.write_run(cfg, r, replace=True)
-                        saved.append(r.run)
+                        saved.items.append(r.run)
             if stage is not None:
                 s["figures"] = figures(res, stage)
                 (stage / "summary.json").write_text(json.dumps(s, indent=1) + "\n")
     except ConfigError as e:
         return _err(str(e), 2)
-    except STOPPED as e:
-        return _stopped(e, what_saved())
-    except OutputError as e:
-        return _err(f"{e} ({what_saved()})", 2)
-    except StoreRuntimeError as e:
-        return _err(f"{e}; {what_saved()}", 1)
-    except OSError as e:  # disk full, file-size limit
-        return _err(f"writing {args.out} failed: {_first_line(e)}; {what_saved()}", 1)
+    except (*STOPPED, OutputError, StoreRuntimeError, OSError) as e:
+        return _fault(e, saved)
     finally:
         if store is not None:
             store.close()

@@ -1089,6 +1089,10 @@ def main(argv=None) -> int:
         if not getattr(args, "func", None):
             parser.print_help()
             return 2
+        from ._extras import check_command  # an extra the command needs is missing: one line, exit 2
+
+        if (missing := check_command(args)) is not None:
+            return _err(missing, 2)
         return args.func(args)
     except KeyboardInterrupt:
         return _err("interrupted; every finished run is saved; run the same command to finish", 130)

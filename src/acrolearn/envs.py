@@ -1,7 +1,9 @@
 """Gymnasium environments of the paper's Acrobot (energy and rotation control).
 
-Two environments, registered on ``import acrolearn`` when Gymnasium is installed
-(``pip install 'acrolearn[gym]'``):
+Two environments, registered by importing this module (``import acrolearn.envs``, or
+:func:`register_envs`; ``gymnasium.make("acrolearn.envs:acrolearn/AcrobotEnergy-v0")`` imports
+it itself), with Gymnasium installed (``pip install 'acrolearn[gym]'``); ``import acrolearn``
+alone imports neither Gymnasium nor this module:
 
 ``acrolearn/AcrobotEnergy-v0``  (:class:`AcrobotEnergyEnv`, default preset ``ico``)
     hold link 1's energy h = theta_d^2/2 + 2 alpha sin^2(theta/2) at H_d = 1.3 alpha.
@@ -66,6 +68,7 @@ __all__ = [
     "AcrobotEnergyEnv",
     "AcrobotRotationEnv",
     "TabularObservation",
+    "register_envs",
 ]
 
 ENERGY_ID = "acrolearn/AcrobotEnergy-v0"
@@ -489,3 +492,18 @@ class _Renderer:
         if self.plt is not None:
             self.plt.close(self.fig)
         self.fig = None
+
+
+# ---------------------------------------------------------------------------- registration
+def register_envs() -> None:
+    """Register ``acrolearn/AcrobotEnergy-v0`` and ``acrolearn/AcrobotRotation-v0`` (idempotent).
+
+    Called on import of this module.  No ``max_episode_steps``: the environments truncate
+    themselves at ``run.episode_seconds``.
+    """
+    for env_id, cls in ((ENERGY_ID, AcrobotEnergyEnv), (ROTATION_ID, AcrobotRotationEnv)):
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point=f"acrolearn.envs:{cls.__name__}")
+
+
+register_envs()

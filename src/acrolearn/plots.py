@@ -2,7 +2,9 @@
 
 Every function takes arrays (no database access) and returns a
 :class:`matplotlib.figure.Figure` built without pyplot's global state, so it is safe in
-threads and headless (the Agg canvas renders it).  :func:`save_figure` writes PNG and SVG
+threads and headless: each figure gets its own Agg canvas, and importing this module leaves
+the user's matplotlib backend alone (no ``matplotlib.use``; a Jupyter session keeps its
+inline figures).  :func:`save_figure` writes PNG and SVG
 with provenance (acrolearn version, git commit, the caller's description of the data) in
 the files' metadata; :func:`read_png_metadata` reads it back.
 
@@ -30,9 +32,6 @@ from collections.abc import Mapping
 from pathlib import Path
 
 import matplotlib
-
-matplotlib.use("Agg")  # headless; we never touch pyplot, so this only sets the default
-
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure

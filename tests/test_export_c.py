@@ -29,6 +29,8 @@ from acrolearn.grid import DTH, DV, NTH, NV, TWO_PI, VMIN, grid_array, state_ind
 from acrolearn.learner import TabularModel
 
 CC = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+if CC is None and os.environ.get("ACROLEARN_REQUIRE_CC"):  # CI (.ci/run): no compiler fails these tests
+    CC = "cc"
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler (cc, gcc or clang) on PATH to compile the header")
 TRAIN = ["--runs", "1", "--episodes", "2", "--episode-seconds", "10", "--no-greedy", "--quiet"]
 

@@ -33,7 +33,8 @@ def _env(**extra):
 
 def _run(cmd, cwd=None, timeout=300, **kw):
     p = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=timeout, **kw)
-    assert p.returncode == 0, f"{shlex.join(map(str, cmd))} exited {p.returncode}\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
+    assert p.returncode == 0, (f"{shlex.join(map(str, cmd))} exited {p.returncode}\n"
+                               f"{p.stdout[-3000:]}\n{p.stderr[-3000:]}")
     return p.stdout
 
 
@@ -113,9 +114,10 @@ def test_installed_wheel_in_another_repository_records_acrolearn_commit(built, t
     user_head = _git("rev-parse", "HEAD", cwd=user)
     venv = user / ".venv"
     # numpy, numba, duckdb, ... come from the machine's site-packages; acrolearn from the wheel
-    _run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)], env=_env())
+    _run([sys.executable, "-m", "venv", "--without-pip", "--system-site-packages", str(venv)], env=_env())
     py = venv / "bin" / "python"
-    _run([str(py), "-m", "pip", "install", "--quiet", "--no-deps", "--no-index", str(built["wheel"])], env=_env())
+    _run([sys.executable, "-m", "pip", "--python", str(py), "install", "--quiet", "--no-deps", "--no-index",
+          str(built["wheel"])], env=_env())
 
     probe = ("import json, acrolearn, acrolearn.provenance as p;"
              "print(json.dumps({'file': acrolearn.__file__, 'version': acrolearn.__version__,"
@@ -126,8 +128,11 @@ def test_installed_wheel_in_another_repository_records_acrolearn_commit(built, t
     assert info["version"] == info["acrolearn_version"] == version
     assert info["git_commit"] == head != user_head
 
+    assert _run([str(py), "-m", "acrolearn", "--version"], cwd=user, env=_env()).strip() == f"acrolearn {version}"
+    # plain Python, asked for: compiling the kernels of a fresh install would take most of this test's time
     _run([str(venv / "bin" / "acrolearn"), "train", "--preset", "ico", "--runs", "1", "--episodes", "2",
-          "--episode-seconds", "5", "--no-greedy", "--quiet", "--out", "o"], cwd=user, env=_env(), timeout=300)
+          "--episode-seconds", "5", "--no-greedy", "--quiet", "--out", "o"], cwd=user,
+         env=_env(ACROLEARN_DISABLE_JIT="1"), timeout=300)
     out = user / "o"
     prov = tomllib.loads((out / "config.toml").read_text())["provenance"]
     assert prov == {"acrolearn_version": version, "git_commit": head}

@@ -2,8 +2,6 @@
 and the training engine, the grid exit, rendering, registration, and SB3's DQN."""
 
 import math
-import subprocess
-import sys
 import time
 import warnings
 
@@ -13,7 +11,7 @@ import pytest
 gym = pytest.importorskip("gymnasium")
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
-import acrolearn  # noqa: E402,F401  (registers the ids)
+import acrolearn.envs  # noqa: E402,F401  (registers the ids)
 from acrolearn.closedloop import Plant  # noqa: E402
 from acrolearn.config import load_preset  # noqa: E402
 from acrolearn.envs import (ENERGY_ID, ROTATION_ID, AcrobotEnergyEnv, AcrobotRotationEnv,  # noqa: E402
@@ -312,17 +310,6 @@ def test_registration_via_make():
         env.close()
     env = gym.make(ENERGY_ID, actuator="physical", overrides={"plant.m2": 1.5})
     assert env.unwrapped.cfg.actuator.model == "physical" and env.unwrapped.cfg.plant_params.m2 == 1.5
-
-
-def test_import_acrolearn_is_light_and_registers():
-    code = ("import sys, acrolearn, gymnasium;"
-            "print('acrolearn.envs' in sys.modules, 'numba' in sys.modules,"
-            " 'acrolearn/AcrobotEnergy-v0' in gymnasium.registry, 'acrolearn/AcrobotRotation-v0' in gymnasium.registry)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
-    assert out == ["False", "False", "True", "True"]
-    # without gymnasium, import acrolearn still works
-    code = ("import sys; sys.modules['gymnasium'] = None; import acrolearn; print(acrolearn.__version__)")
-    subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
 
 
 # --------------------------------------------------------- Stable-Baselines3

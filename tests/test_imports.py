@@ -48,9 +48,9 @@ def test_import_acrolearn_works_without_any_optional_library():
 def test_import_acrolearn_leaves_gymnasium_registry_alone_and_envs_registers():
     pytest.importorskip("gymnasium")
     ids = ("acrolearn/AcrobotEnergy-v0", "acrolearn/AcrobotRotation-v0")
-    code = ("import json, acrolearn, gymnasium as gym; before = [i in gym.registry for i in {ids!r}];"
-            "import acrolearn.envs; after = [i in gym.registry for i in {ids!r}];"
-            "acrolearn.envs.register_envs(); print(json.dumps([before, after]))").format(ids=ids)
+    code = (f"import json, acrolearn, gymnasium as gym; before = [i in gym.registry for i in {ids!r}];"
+            f"import acrolearn.envs; after = [i in gym.registry for i in {ids!r}];"
+            "acrolearn.envs.register_envs(); print(json.dumps([before, after]))")
     assert _json(code) == [[False, False], [True, True]]
     # gymnasium's module:id form imports acrolearn.envs itself
     code = ("import json, gymnasium as gym; e = gym.make('acrolearn.envs:acrolearn/AcrobotEnergy-v0');"

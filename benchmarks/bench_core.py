@@ -69,7 +69,7 @@ def bench_cold_pi(repeats: int = 15) -> dict:
         src = train_run(cfg, 0).model
         arrs = {k: v.copy() for k, v in src.arrays().items()}
 
-        def fresh():
+        def fresh(src=src, arrs=arrs):
             m = TabularModel.from_arrays(src.n_states, src.n_actions, arrs, order=src.order)
             m.v[:] = 0.0
             m.policy[:] = 0

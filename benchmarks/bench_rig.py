@@ -33,7 +33,8 @@ def _stats_us(a):
     import numpy as np
 
     a = np.asarray(a) * 1e6
-    return {"n": int(a.size), "median_us": round(float(np.median(a)), 1), "p99_us": round(float(np.percentile(a, 99)), 1),
+    return {"n": int(a.size), "median_us": round(float(np.median(a)), 1),
+            "p99_us": round(float(np.percentile(a, 99)), 1),
             "max_us": round(float(a.max()), 1)}
 
 
@@ -65,7 +66,6 @@ def part_realtime(seconds: float) -> dict:
     import tempfile
 
     from acrolearn._jit import JIT_ENABLED
-
     from acrolearn.rig.devices import open_devices
     from acrolearn.rig.runtime import RigRuntime
     from acrolearn.rig.settings import learn_config, load_settings

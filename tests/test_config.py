@@ -2,8 +2,7 @@ import math
 
 import pytest
 
-from acrolearn.config import (Config, ConfigError, list_presets, load_preset, parse_override,
-                              preset_expected_states)
+from acrolearn.config import Config, ConfigError, list_presets, load_preset, parse_override, preset_expected_states
 
 PAPER_TABLE = ["ico"] + [f"case{i}" for i in range(1, 13)]
 

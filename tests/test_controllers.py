@@ -15,8 +15,17 @@ from scipy.special import ellipk
 from acrolearn.closedloop import Plant
 from acrolearn.compare import load_gains
 from acrolearn.config import ConfigError, load_preset
-from acrolearn.controllers import (EnergyPumping, SlidingMode, Switch, TabularPolicy, metrics, orbit_period,
-                                   orbit_time, simulate, target_trajectory)
+from acrolearn.controllers import (
+    EnergyPumping,
+    SlidingMode,
+    Switch,
+    TabularPolicy,
+    metrics,
+    orbit_period,
+    orbit_time,
+    simulate,
+    target_trajectory,
+)
 
 ALPHA = 9.81 / 4.0
 

@@ -12,7 +12,6 @@ import pytest
 
 from acrolearn.config import load_preset
 from acrolearn.engine import train, train_batch, train_run
-
 from conftest import small_cfg
 
 SCRIPT = textwrap.dedent("""
@@ -82,7 +81,7 @@ def test_worker_count_does_not_change_results():
     cfg = small_cfg(**{"run.runs": 3})
     one = train(cfg, workers=1)
     two = train(cfg, workers=2, max_batch=1)
-    for a, b in zip(one, two):
+    for a, b in zip(one, two, strict=True):
         assert a.run == b.run
         np.testing.assert_array_equal(a.episodes["mean_reward"], b.episodes["mean_reward"])
 
@@ -115,7 +114,8 @@ def test_learning_curve_columns_are_consistent():
         u = np.concatenate([[np.radians(cfg.actuator.u_start_deg)], rec[:, 3]])
         assert e["elbow_travel"][i] == pytest.approx(np.abs(np.diff(u)).sum(), rel=1e-9)
     half = n // 2
-    np.testing.assert_allclose(e["mean_reward"], (e["mean_reward_after"] * (n - half) + e["mean_reward_before"] * half) / n)
+    np.testing.assert_allclose(e["mean_reward"],
+                               (e["mean_reward_after"] * (n - half) + e["mean_reward_before"] * half) / n)
     assert e["episode"].tolist() == [1, 2, 3, 4]
     assert set(r.recordings) == {1, 4}
 
@@ -128,7 +128,7 @@ def test_an_episode_in_pieces_equals_one_piece(monkeypatch):
     whole = train_batch(cfg, [0, 1])
     monkeypatch.setattr(engine, "CHUNK", 256)
     pieces = train_batch(cfg, [0, 1])
-    for a, b in zip(whole, pieces):
+    for a, b in zip(whole, pieces, strict=True):
         np.testing.assert_array_equal(a.episodes["mean_reward"], b.episodes["mean_reward"])
         np.testing.assert_array_equal(a.episodes["grid_exits"], b.episodes["grid_exits"])
         np.testing.assert_array_equal(a.model.cnt, b.model.cnt)

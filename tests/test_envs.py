@@ -14,8 +14,14 @@ from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 import acrolearn.envs  # noqa: E402,F401  (registers the ids)
 from acrolearn.config import load_preset  # noqa: E402
-from acrolearn.envs import (ENERGY_ID, ROTATION_ID, AcrobotEnergyEnv, AcrobotRotationEnv,  # noqa: E402
-                            TabularObservation, rotation_config)
+from acrolearn.envs import (  # noqa: E402
+    ENERGY_ID,
+    ROTATION_ID,
+    AcrobotEnergyEnv,
+    AcrobotRotationEnv,
+    TabularObservation,
+    rotation_config,
+)
 
 TWO_PI = 2 * math.pi
 
@@ -292,7 +298,7 @@ def test_exit_restarts_inside_the_episode():
     env = AcrobotEnergyEnv()
     tab = TabularObservation(env)
     tab.reset(options=_exit_start())
-    for k in range(100):
+    for _k in range(100):
         s, r, term, trunc, info = tab.step(1)
         if info["exited"]:
             break
@@ -312,7 +318,7 @@ def test_exit_terminates_when_asked():
     env = gym.make(ENERGY_ID, terminal_model="terminate")
     tab = TabularObservation(env)
     tab.reset(options=_exit_start())
-    for k in range(100):
+    for _k in range(100):
         s, r, term, trunc, info = tab.step(0)
         if term:
             break

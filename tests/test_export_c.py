@@ -222,7 +222,7 @@ def check_lookup(exe, policy, cfg, rng):
     got = run_driver(exe, [f"S {th!r} {om!r} {u!r} {m}" for th, om, u, m in rows])
     assert len(got) == len(rows)
     want = [python_lookup(policy, cfg, *row) for row in rows]
-    bad = [(row, g, w) for row, g, w in zip(rows, got, want) if tuple(map(int, g.split())) != w]
+    bad = [(row, g, w) for row, g, w in zip(rows, got, want, strict=True) if tuple(map(int, g.split())) != w]
     assert not bad, f"{len(bad)} of {len(rows)} differ, e.g. {bad[:5]}"
     E = encoder_array(cfg)
     states = {w[0] for w in want}
@@ -269,7 +269,7 @@ def check_controller(exe, policy, cfg, rng, steps=2500):
     got = run_driver(exe, lines)
     got = [(int(a), float(x)) for a, x in (g.split() for g in got)]
     assert len(got) == len(want)
-    bad = [(i, g, w) for i, (g, w) in enumerate(zip(got, want)) if g != w]
+    bad = [(i, g, w) for i, (g, w) in enumerate(zip(got, want, strict=True)) if g != w]
     assert not bad, f"{len(bad)} of {len(want)} steps differ, e.g. {bad[:5]}"
 
 

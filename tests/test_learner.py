@@ -70,7 +70,7 @@ def test_merge_counts_and_growth():
     r = np.array([-1.0, -2.0, -3.0, -4.0, -5.0])
     m.merge(s, np.zeros(5, np.int64), s2, r, 5, terminal=4, restart=False)
     assert m.nk[0] == 4 and m.nsa[0] == 5 and m.rsum[0] == pytest.approx(-15)
-    counts = dict(zip(m.succ[0, :4], m.cnt[0, :4]))
+    counts = dict(zip(m.succ[0, :4], m.cnt[0, :4], strict=True))
     assert counts == {1: 2, 2: 1, 3: 1, 4: 1}
 
 

@@ -9,8 +9,16 @@ from scipy.integrate import solve_ivp
 
 from acrolearn.actuators import actuator_array, actuator_step, apply_action
 from acrolearn.config import ActuatorParams, CustomPlant, RigPlant, SimPlant
-from acrolearn.plant import (elbow_torque, hamiltonian, integrate_schedule, mechanical_energy, momentum_jump,
-                             plant_array, rk4_segment, theta_dd)
+from acrolearn.plant import (
+    elbow_torque,
+    hamiltonian,
+    integrate_schedule,
+    mechanical_energy,
+    momentum_jump,
+    plant_array,
+    rk4_segment,
+    theta_dd,
+)
 
 
 @pytest.mark.parametrize("kind", ["sim", "rig", "custom"])
@@ -116,7 +124,7 @@ def test_physical_actuator_converges_to_impulsive_limit(sim_params):
     ref = np.array(_one_reversal("physical", math.inf, sim_params))
     errs = [np.abs(np.array(_one_reversal("physical", a, sim_params)) - ref).max() for a in (1e3, 1e4, 1e5, 1e6)]
     assert errs[-1] < 1e-4
-    assert all(e2 < e1 for e1, e2 in zip(errs, errs[1:])), errs
+    assert all(e2 < e1 for e1, e2 in zip(errs, errs[1:], strict=False)), errs
 
 
 def test_momentum_jump_conserves_generalized_momentum(sim_params):

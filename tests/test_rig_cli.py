@@ -1,6 +1,5 @@
 """`acrolearn rig check|calibrate|learn`: exit codes, one-line errors, the twin end to end, CPython without numba."""
 
-import argparse
 import json
 import os
 import subprocess
@@ -45,7 +44,8 @@ def test_check_reports_what_to_fix(capsys, tmp_path):
     (["rig", "check", "--set", "imu.gyro_range_dps=300"], "imu.gyro_range_dps: must be one of 250, 500, 1000, 2000"),
     (["rig", "check", "--set", "servo.backend=rpio"], "servo.backend: must be one of pigpio, rpi-hardware-pwm"),
     (["rig", "check", "--set", "imu.nope=1"], "imu.nope: unknown setting"),
-    (["rig", "learn", "--out", "x", "--set", "learn.set.learner.gamma=1.5"], "learner.gamma: must be a finite number in (0, 1)"),
+    (["rig", "learn", "--out", "x", "--set", "learn.set.learner.gamma=1.5"],
+     "learner.gamma: must be a finite number in (0, 1)"),
     (["rig", "learn", "--out", "x", "--episodes", "0"], "--episodes: must be an integer in [1, 1000000]"),
     (["rig", "check", "--device", "arduino"], "argument --device: invalid choice"),
     (["rig", "check", "--config", "/nonexistent/rig.toml"], "--config: cannot read"),

@@ -9,7 +9,7 @@ import pytest
 from acrolearn.config import ConfigError
 from acrolearn.rig import mpu6050 as M
 from acrolearn.rig.devices import SimClock
-from acrolearn.rig.fakes import (FakeMPU6050Bus, FakePigpio, StaticSource, fake_servo_backend, make_fake_pwm_tree)
+from acrolearn.rig.fakes import FakeMPU6050Bus, FakePigpio, StaticSource, fake_servo_backend, make_fake_pwm_tree
 from acrolearn.rig.servo import PigpioPwm, Servo, ServoError, ServoMap, SysfsPwm
 from acrolearn.rig.settings import ImuSettings, ServoSettings, TwinSettings, load_settings, replace_section
 

@@ -11,8 +11,14 @@ from acrolearn.actuators import action_codes, actuator_array, apply_action
 from acrolearn.cli import main
 from acrolearn.config import ActuatorParams, ConfigError
 from acrolearn.rig import curves
-from acrolearn.rig.experiment import (experiment_config, experiment_settings, load_study, paper_curve, parse_only,
-                                      run_job)
+from acrolearn.rig.experiment import (
+    experiment_config,
+    experiment_settings,
+    load_study,
+    paper_curve,
+    parse_only,
+    run_job,
+)
 
 # the paper's Table "Examined Acrobot configurations" and the combined setup after it
 PAPER_STATES = {"ICO_exp": 1441, "C_fine": 1801, "C_coarse": 721, "C_idle": 1441, "C_long": 1441, "C_mass": 1441,

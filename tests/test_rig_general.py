@@ -141,8 +141,8 @@ def test_a_short_general_run_learns_saves_and_resumes(tmp_path):
     cfg2, d2, rt2 = runtime(tmp_path, episode_seconds=4.0)
     assert [r["episode"] for r in rt2.learn(3)] == [3]
     # a model of the paper's learner is refused by the general learner's runtime (other state count)
-    from acrolearn.rig.runtime import RigStop  # noqa: F401
     from acrolearn.config import ConfigError
+    from acrolearn.rig.runtime import RigStop  # noqa: F401
 
     rs = load_settings()
     cfg0 = learn_config(rs, {"run.episode_seconds": 4.0, "task.metric_after_s": 2.0})

@@ -1,6 +1,5 @@
 """Rig twin and runtime: the twin is closedloop.Plant, the loop's deadlines, learning, logging, safe stop, resume."""
 
-import json
 import math
 import os
 import signal
@@ -10,7 +9,7 @@ import pytest
 
 from acrolearn.closedloop import Plant
 from acrolearn.rig.devices import SimClock, open_devices
-from acrolearn.rig.runtime import LOG_NAME, MODEL_NAME, RateLoop, RigRuntime, RigStop, OverrunError, read_log
+from acrolearn.rig.runtime import LOG_NAME, MODEL_NAME, OverrunError, RateLoop, RigRuntime, RigStop, read_log
 from acrolearn.rig.settings import learn_config, load_settings, replace_section
 from acrolearn.rig.twin import physics_config
 
@@ -43,7 +42,8 @@ def test_twin_is_the_closedloop_plant_with_the_servos_limits():
         tw.advance_to(d.clock.now())
         ref.step(c)
         tr = tw.truth()
-        assert (tr["theta"] % (2 * math.pi), tr["theta_d"], tr["u"]) == pytest.approx((ref.theta, ref.theta_d, ref.u), abs=1e-12)
+        got = (tr["theta"] % (2 * math.pi), tr["theta_d"], tr["u"])
+        assert got == pytest.approx((ref.theta, ref.theta_d, ref.u), abs=1e-12)
 
 
 def test_actuation_latency_delays_the_motion():

@@ -25,8 +25,8 @@ import math
 import numpy as np
 
 from ._jit import njit
-from .config import ACTION_NAMES, ActuatorParams
 from ._numerics import sincos
+from .config import ACTION_NAMES, ActuatorParams
 from .plant import momentum_jump, rk4_segment
 
 MODEL = 0  # 0 paper, 1 physical

@@ -211,7 +211,8 @@ def parse_check(expr: str, claim_id: str = "?") -> ast.Expression:
         raise ValueError(f"claim {claim_id}: check {expr!r} is not an expression: {e.msg}") from None
     _validate(tree, claim_id, expr)
     top = tree.body
-    if not (isinstance(top, (ast.Compare, ast.BoolOp)) or (isinstance(top, ast.UnaryOp) and isinstance(top.op, ast.Not))):
+    negation = isinstance(top, ast.UnaryOp) and isinstance(top.op, ast.Not)
+    if not (isinstance(top, (ast.Compare, ast.BoolOp)) or negation):
         raise ValueError(f"claim {claim_id}: check {expr!r} must be a comparison (or and/or/not of comparisons)")
     return tree
 

@@ -282,7 +282,14 @@ def _train_with_progress(cfg, workers, total, quiet=False):
 
     if quiet:
         return train(cfg, workers=workers)
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     done = {}
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
@@ -422,7 +429,14 @@ def run_studies_cli(names, args, title=None) -> tuple[int, dict | None]:
 
 
 def _execute_with_progress(store, pl, args, workers, title):
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     from .studies import execute
 
@@ -634,7 +648,8 @@ def _check_target(cfg, what="--h-target"):
     if math.sqrt(2 * h) >= vmax:
         a = cfg.energy_coefficient
         raise ConfigError(f"{what}: H_d = {h / a:.3g} alpha needs theta_d = {math.sqrt(2 * h):.2f} rad/s at the "
-                          f"bottom, outside the grid's range +-{vmax:g} rad/s (allowed: H_d < {vmax**2 / 2 / a:.3g} alpha)")
+                          f"bottom, outside the grid's range +-{vmax:g} rad/s "
+                          f"(allowed: H_d < {vmax**2 / 2 / a:.3g} alpha)")
 
 
 def _check_steps(seconds, cfg, what="--seconds"):

@@ -108,7 +108,7 @@ def tune(kind: str, actuator: str, levels=LEVELS, seeds=TUNE_SEEDS, seconds: flo
         raise ConfigError(f"--controller: can tune {', '.join(GRIDS)}; got {kind!r}")
     grid = grid or GRIDS[kind]
     names = list(grid)
-    combos = [dict(zip(names, vals)) for vals in itertools.product(*(grid[n] for n in names))]
+    combos = [dict(zip(names, vals, strict=True)) for vals in itertools.product(*(grid[n] for n in names))]
     h0 = SMC_H0 if kind == "smc" else LOW_H0
     specs = []
     for p in combos:
@@ -173,7 +173,7 @@ def run_comparison(actuator: str, policies: dict, gains: dict | None = None, lev
     res = _map(_job, specs, _workers(workers))
     rows = []
     trajs = {}
-    for (name, lev, h0, s), (m, tr) in zip(keys, res):
+    for (name, lev, h0, s), (m, tr) in zip(keys, res, strict=True):
         lev = float(lev)
         ctrl = "learned" if name.startswith("learned#") else name
         rows.append({"controller": ctrl, "policy_run": int(name.split("#")[1]) if "#" in name else None,

@@ -120,7 +120,7 @@ class TabularPolicy(Controller):
         self.hold = cfg.learner.hold_steps
 
     @classmethod
-    def from_file(cls, path, cfg: Config | None = None) -> "TabularPolicy":
+    def from_file(cls, path, cfg: Config | None = None) -> TabularPolicy:
         """Load ``MODEL.npz``; with ``cfg`` it must match that config's grid, actions and encoder."""
         from .artifacts import load_model
 

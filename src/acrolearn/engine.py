@@ -19,15 +19,26 @@ import numpy as np
 
 from ._jit import njit
 from ._numerics import sincos
-from .actuators import (AMAX, DT, MODEL, NSUB, PAPER, USTART, VMAX, action_codes, actuator_array,
-                        actuator_step, apply_action)
+from .actuators import (
+    AMAX,
+    DT,
+    MODEL,
+    NSUB,
+    PAPER,
+    USTART,
+    VMAX,
+    action_codes,
+    actuator_array,
+    actuator_step,
+    apply_action,
+)
 from .config import Config
 from .encoder import E_HOLD, E_REPEAT, encode, encoder_array, memory_after
 from .encoder import n_states as encoded_states
 from .grid import TERMINAL, grid_array, solver_order, state_index, wrap_angle
 from .learner import TabularModel
 from .plant import momentum_jump, plant_array, rk4_step
-from .tasks import AFTER_STEP, ABSORBING, PENALTY, START_TH, TERM_MODEL, energy_and_reward, task_array
+from .tasks import ABSORBING, AFTER_STEP, PENALTY, START_TH, TERM_MODEL, energy_and_reward, task_array
 
 # per-episode statistics written by run_episode
 ST_SUM_R = 0  # sum of rewards (LC = ST_SUM_R / steps)
@@ -282,7 +293,7 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
             nrec += 1
         if t < t1:
             # -- integrate step t of every run together (results used where fast) ------
-            for k in range(nsub):
+            for _k in range(nsub):
                 for b in range(B):
                     X[b], X[I_OM + b], X[I_ST + b], X[I_CT + b], X[I_SU + b], X[I_CU + b] = rk4_step(
                         X[b], X[I_OM + b], X[I_ST + b], X[I_CT + b], X[I_SU + b], X[I_CU + b], X[I_WS + b],
@@ -319,7 +330,7 @@ class Compiled:
     E: np.ndarray = None
 
     @classmethod
-    def from_config(cls, cfg: Config) -> "Compiled":
+    def from_config(cls, cfg: Config) -> Compiled:
         return cls(
             P=plant_array(cfg.plant_params),
             A=actuator_array(cfg.actuator, cfg.run.dt, cfg.run.substeps),

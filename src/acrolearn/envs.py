@@ -117,7 +117,7 @@ def thetad_bound(cfg: Config) -> float:
     at most (w0 + a/b) e^(b dt) - a/b; each of at most two elbow speed changes per step adds
     |M12/M11| * 2 v (the momentum-consistent jump).  Doubled for safety.
     """
-    from .plant import D1, KA, KB, KC, J2, M0, plant_array
+    from .plant import D1, J2, KA, KB, KC, M0, plant_array
 
     P = plant_array(cfg.plant_params)
     v = math.radians(cfg.actuator.angle_step_deg) / cfg.run.dt

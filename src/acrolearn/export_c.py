@@ -41,8 +41,21 @@ import numpy as np
 from .actuators import STEP, UMAX, UMIN, USTART, action_codes, actuator_array
 from .artifacts import load_model
 from .config import Config, ConfigError
-from .encoder import (E_D, E_HOLD, E_MEM, E_N, E_NGRID, E_TERM, E_UMAX, E_UMIN, MEM_DIRECTION, MEM_LAST_ACTION,
-                      MEM_NONE, encoder_array, n_states)
+from .encoder import (
+    E_D,
+    E_HOLD,
+    E_MEM,
+    E_N,
+    E_NGRID,
+    E_TERM,
+    E_UMAX,
+    E_UMIN,
+    MEM_DIRECTION,
+    MEM_LAST_ACTION,
+    MEM_NONE,
+    encoder_array,
+    n_states,
+)
 from .grid import DTH, DV, NTH, NV, TERMINAL, TWO_PI, VMIN, grid_array
 from .outputs import write_file_atomic
 from .provenance import provenance
@@ -183,7 +196,7 @@ def c_header(policy: np.ndarray, cfg: Config, meta: dict, prefix: str = DEFAULT_
     learned = ", ".join(f"{k} {meta[k]}" for k in ("acrolearn_version", "git_commit", "run", "seed", "episodes_done")
                         if k in meta)
     actions = ", ".join(f"{i} = {name} ({_ACTION_TEXT[c]})" for i, (name, c) in enumerate(zip(cfg.actuator.actions,
-                                                                                                  codes)))
+                                                                                                  codes, strict=True)))
     counts = np.bincount(policy, minlength=na)
     guard = f"{P}POLICY_H"
     d = dict(p=p, P=P, guard=guard)
@@ -295,7 +308,7 @@ _GUARD_TOP = """#ifndef {guard}
 #error "this acrolearn policy needs IEEE-754 binary64 doubles (on AVR: -mdouble=64)"
 #endif
 #if defined(FLT_EVAL_METHOD) && FLT_EVAL_METHOD == 2
-#error "doubles are evaluated in extended precision (x87): cell boundaries could differ from acrolearn's (use -msse2 -mfpmath=sse)"
+#error "doubles in extended precision (x87): cell boundaries could differ from acrolearn's (-msse2 -mfpmath=sse)"
 #endif
 
 """

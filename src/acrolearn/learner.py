@@ -646,7 +646,8 @@ class TabularModel:
                 elif converged:
                     break
             return {"iterations": k + 1, "sweeps": sweeps, "seconds": time.perf_counter() - t0}
-        for it in range(1, max_iter + 1):
+        it = 0
+        for it in range(1, max_iter + 1):  # noqa: B007 (the count is returned)
             sweeps += self.evaluate(gamma, method, tol)
             q = self.q(gamma)
             if improve_policy(q, self.policy) == 0:
@@ -662,7 +663,7 @@ class TabularModel:
                 "v": self.v, "policy": self.policy}
 
     @classmethod
-    def from_arrays(cls, n_states: int, n_actions: int, arrs: dict, order=None) -> "TabularModel":
+    def from_arrays(cls, n_states: int, n_actions: int, arrs: dict, order=None) -> TabularModel:
         m = cls(n_states, n_actions, slots=1, order=order)
         m.succ = np.ascontiguousarray(arrs["succ"], dtype=np.int32)
         m.cnt = np.ascontiguousarray(arrs["cnt"], dtype=np.int32)

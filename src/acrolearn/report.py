@@ -98,7 +98,7 @@ def run_dir_data(run_dir: Path) -> ConfigData:
     def mat(col):
         out = np.full((len(runs), n_ep), np.nan)
         idx = {r: i for i, r in enumerate(runs)}
-        for r, e, v in zip(m["run"], m["episode"], m[col]):
+        for r, e, v in zip(m["run"], m["episode"], m[col], strict=True):
             out[idx[r], e - 1] = v
         return out
 
@@ -291,7 +291,7 @@ def _claims_table(results: list[dict]) -> str:
 
 def _page(title: str, body: list[str], source: str) -> str:
     prov = provenance()
-    now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     head = (f"<!DOCTYPE html><html lang=en><head><meta charset=utf-8><title>{html.escape(title)}</title>"
             f"<meta name=generator content='acrolearn {html.escape(prov['acrolearn_version'])}'>"
             f"<style>{_CSS}</style></head><body><h1>{html.escape(title)}</h1>"
@@ -512,8 +512,8 @@ def _general_section(figs: _Figures, store, studies: list[dict]) -> str:
         h.append(figs.save(fig, "general-learners-lc-bands",
                            "LC30 (mean ± σ over runs) of the paper's learner (ICO) and the general learner "
                            "(ico-physical) under the paper and the physical actuator model",
-                           {"study": "general", "configs": {k: v.config_id for k, v in
-                                                            {f"{a}/{lab}": d for (lab, a), d in data.items()}.items()}}))
+                           {"study": "general",
+                            "configs": {f"{a}/{lab}": d.config_id for (lab, a), d in data.items()}}))
     labels = list(dict.fromkeys(lab for lab, _ in data))
     h.append("<table><tr><th>configuration</th><th>description</th><th>states</th>" + "".join(
         f"<th>final LC30, {a} actuator</th><th>LC30 ≥ −1 at episode</th>" for a in acts) + "</tr>")
@@ -550,7 +550,7 @@ def _robustness_section(figs: _Figures, rows) -> str:
 
     res = {"scores": {}, "std": {}, "last_seconds": rows[0][6], "perturbations": {}}
     acc: dict = {}
-    for ctrl, pert, level, name, seed, score, _ in rows:
+    for ctrl, pert, _level, name, _seed, score, _ in rows:
         acc.setdefault((ctrl, pert, name), []).append(score)
         if pert in PERTURBATIONS:
             res["perturbations"][pert] = PERTURBATIONS[pert]
@@ -661,7 +661,6 @@ def _experiment_section(figs: _Figures, exps: dict[str, dict]) -> str:
     targets = {}
     for label, d in exps.items():
         cfg = d["cfg"]
-        exp = known.get(d["experiment"])
         tgt = float(cfg.task.target) if cfg is not None else 4.4
         targets[label] = tgt
         first = rig_curves.first_reach(d["episodes"], np.nanmean(d["hold_energy"], axis=0), 0.9 * tgt)
@@ -697,8 +696,8 @@ def _experiment_section(figs: _Figures, exps: dict[str, dict]) -> str:
     if rest:
         groups["other"] = ("Other configurations", rest, ["ICO_exp"])
     for fname, (caption, members, spec_members) in groups.items():
-        for phase, field in (("swingup", "swingup_reward"), ("hold", "hold_reward")):
-            cur = {m: (exps[m]["episodes"], exps[m][field]) for m in members}
+        for phase, col in (("swingup", "swingup_reward"), ("hold", "hold_reward")):
+            cur = {m: (exps[m]["episodes"], exps[m][col]) for m in members}
             ref = {m: paper_curve(known[m].paper[phase]) for m in spec_members
                    if m in known and phase in known[m].paper}
             wins = {m: exps[m]["swingup_s" if phase == "swingup" else "hold_s"] for m in members}
@@ -708,7 +707,8 @@ def _experiment_section(figs: _Figures, exps: dict[str, dict]) -> str:
                 title=f"{caption}: mean reward in the {name} phase")
             h.append(figs.save(fig, f"experiment-{fname}-{phase}",
                                f"{caption}: mean reward in the {name} phase, twin beside the paper's rig (dashed)",
-                               {"experiments": {m: exps[m]["config_id"] for m in members}, "source_table": "experiments",
+                               {"experiments": {m: exps[m]["config_id"] for m in members},
+                                "source_table": "experiments",
                                 "paper_data": sorted(known[m].paper[phase] for m in ref)}))
     for label, d in exps.items():
         pm = pb = None

@@ -118,7 +118,7 @@ def run(controllers: dict[str, tuple[str, object, Config]], perturbations=None, 
                     keys.append((label, p, lev, s))
     res = _map(_job, specs, _workers(workers))
     rows = [{"controller": k[0], "perturbation": k[1], "level": k[2], "level_name": level_name(k[1], k[2]),
-             "seed": k[3], **r} for k, r in zip(keys, res)]
+             "seed": k[3], **r} for k, r in zip(keys, res, strict=True)]
     scores: dict = {}
     std: dict = {}
     for label in controllers:

@@ -103,13 +103,13 @@ def plan(store: Store, names: list[str], actuator: str, runs: int, overrides: di
         st = get_study(name)
         members = study_members(st, actuator, runs, overrides)
         cids = store.register_study(st.name, actuator, st.title, runs, members)
-        studies.append((st, [(lab, cid) for (lab, _), cid in zip(members, cids)]))
-        for (lab, cfg), cid in zip(members, cids):
+        studies.append((st, [(lab, cid) for (lab, _), cid in zip(members, cids, strict=True)]))
+        for (lab, cfg), cid in zip(members, cids, strict=True):
             configs.setdefault(cid, (lab, cfg))
     tasks = []
     total = done = 0
     missing_by: dict[str, list[int]] = {}
-    for cid, (lab, cfg) in configs.items():
+    for cid in configs:
         have = store.done_runs(cid)
         missing = [r for r in range(runs) if r not in have]
         total += runs

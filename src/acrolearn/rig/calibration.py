@@ -59,7 +59,7 @@ def _dedupe(ts, ys, min_gap):
     if len(ts) == 0:
         return ts, ys
     keep_t, keep_y = [ts[0]], [ys[0]]
-    for a, b in zip(ts[1:], ys[1:]):
+    for a, b in zip(ts[1:], ys[1:], strict=True):
         if a - keep_t[-1] < min_gap:
             continue
         keep_t.append(a)
@@ -101,7 +101,7 @@ def c_exp_from_swing(t, theta, theta_d, cal, gyro_full_scale: float | None = Non
                                f"theta_meas near 0 gives no c_exp (release from higher)")
     pe = 2.0 * np.sin(th_tp / 2.0) ** 2
     cs = []
-    for tbi, omi in zip(tb, om_b):
+    for tbi, omi in zip(tb, om_b, strict=True):
         j = np.searchsorted(tt, tbi)
         if j == 0:
             continue  # no turning point before this crossing
@@ -136,7 +136,8 @@ def model_c(params) -> float:
 
 
 def record_free_swing(rt, seconds: float):
-    """Ticks of the runtime for ``seconds`` with the servo at neutral: (t, theta, theta_d) lists (+ truth on the twin)."""
+    """Ticks of the runtime for ``seconds`` with the servo at neutral: (t, theta, theta_d) lists
+    (+ truth on the twin)."""
     rt.servo.neutral()
     rt.loop.start()
     n = int(round(seconds / rt.rs.imu.period))

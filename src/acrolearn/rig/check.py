@@ -42,7 +42,8 @@ def run_check(rt) -> list[Item]:
         rt.servo.neutral()
         imu.configure()
         add("imu configured", True, f"gyro +-{rs.imu.gyro_range_dps} deg/s, accel +-{rs.imu.accel_range_g} g, "
-                                    f"DLPF {rs.imu.dlpf}, {rs.imu.sample_rate_hz:g} Hz (SMPLRT_DIV {rs.imu.smplrt_div})")
+                                    f"DLPF {rs.imu.dlpf}, {rs.imu.sample_rate_hz:g} Hz "
+                                    f"(SMPLRT_DIV {rs.imu.smplrt_div})")
     except DEVICE_ERRORS as e:
         add("imu configured", False, str(e), "check the wiring and the pull-ups, then retry")
         return items
@@ -121,7 +122,8 @@ def run_check(rt) -> list[Item]:
         return items
     ok = readback <= 1.0
     value = (f"swept {math.degrees(m.u_min):.0f} -> {math.degrees(m.u_max):.0f} -> {math.degrees(m.neutral):.0f} deg "
-             f"at 100 deg/s, pulses {m.pulse(m.u_min):.0f}..{m.pulse(m.u_max):.0f} us, readback error {readback:.1f} us")
+             f"at 100 deg/s, pulses {m.pulse(m.u_min):.0f}..{m.pulse(m.u_max):.0f} us, "
+             f"readback error {readback:.1f} us")
     if rt.twin is not None:
         ok = ok and worst < math.radians(1.0)
         value += f", elbow reached each end within {math.degrees(worst):.2f} deg"
@@ -147,7 +149,7 @@ def axes_item(samples, imu, bias) -> Item:
     tg, ta = [0.0], [0.0]
     w_prev = samples[0].axis(imu.gyro_axis, "g") - bias
     a0 = None
-    for s0, s1 in zip(samples, samples[1:]):
+    for s0, s1 in zip(samples, samples[1:], strict=False):
         w = s1.axis(imu.gyro_axis, "g") - bias
         dt = s1.t - s0.t
         wd = (w - w_prev) / dt if dt > 0 else 0.0
@@ -163,7 +165,7 @@ def axes_item(samples, imu, bias) -> Item:
                     "nothing to compare: check that link 1 swings freely (the sweep should move it by several deg)")
     gm = sum(tg) / len(tg)
     am = sum(ta) / len(ta)
-    sxy = sum((x - gm) * (y - am) for x, y in zip(tg, ta))
+    sxy = sum((x - gm) * (y - am) for x, y in zip(tg, ta, strict=True))
     sxx = sum((x - gm) ** 2 for x in tg)
     k = sxy / sxx if sxx > 0 else 0.0
     ok = 0.8 < k < 1.25

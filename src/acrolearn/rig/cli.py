@@ -35,7 +35,6 @@ from ..domains import Domain, Limit, arg_type
 from ..outputs import OutputError
 
 
-
 def _err(msg: str, code: int) -> int:
     print(f"acrolearn: error: {msg}", file=sys.stderr)
     return code
@@ -436,7 +435,8 @@ def cmd_run(args) -> int:
         print(json.dumps(summary))
     else:
         print(f"policy run, {args.seconds:g} s: mean reward {st['mean_reward']:.3f} (swing-up "
-              f"{_num(st['swing_reward']).strip()}, hold {_num(st['hold_reward']).strip()}), mean H~ {st['mean_energy']:.2f} "
+              f"{_num(st['swing_reward']).strip()}, hold {_num(st['hold_reward']).strip()}), "
+              f"mean H~ {st['mean_energy']:.2f} "
               f"(target {cfg.target_value:g}), grid exits {st['grid_exits']}")
     return 0
 
@@ -507,9 +507,8 @@ def cmd_reproduce_experiment(args) -> int:
     """``acrolearn reproduce experiment``: check everything, then the runs, then the outputs (docs/rig.md)."""
     import time
 
-    from .experiment import load_study, parse_only, plan
-
     from ..provenance import provenance
+    from .experiment import load_study, parse_only, plan
 
     t0 = time.perf_counter()
     provenance()  # read (and cached) now: the summary records the code that ran, not a later checkout
@@ -575,7 +574,7 @@ def _run_experiment(args, study, names, the_plan, out, stage, store, t0) -> int:
     import time
 
     from .devices import DEVICE_ERRORS
-    from .experiment import (collect, db_rows, episodes_csv, experiment_config, jobs_for, run_jobs, summarize)
+    from .experiment import collect, db_rows, episodes_csv, experiment_config, jobs_for, run_jobs, summarize
     from .runtime import RigInterrupted, RigStop
     from .settings import from_dict
 
@@ -625,7 +624,8 @@ def _run_experiment(args, study, names, the_plan, out, stage, store, t0) -> int:
                    "experiment": {"name": n, "title": exp.title, "description": exp.description,
                                   "paper_states": exp.states, "set": exp.set, "runs": the_plan["runs"],
                                   "seeds": [the_plan["seed"] + r for r in range(the_plan["runs"])],
-                                  "swingup_s": [0.0, split_times(p["config"])[0]], "hold_s": list(split_times(p["config"]))},
+                                  "swingup_s": [0.0, split_times(p["config"])[0]],
+                                  "hold_s": list(split_times(p["config"]))},
                    "rig_settings": p["rig_settings"], "learn_config": p["config"]}
             (d / "config.toml").write_text(tomli_w.dumps(_toml_safe(doc)))
             (d / "episodes.csv").write_text(episodes_csv(n, grouped[n]))
@@ -671,7 +671,8 @@ def _run_experiment(args, study, names, the_plan, out, stage, store, t0) -> int:
         l10 = s["last10"]
         print(f"{n:20s} {s['runs']} x {s['episodes']} episodes of {s['episode_seconds']:g} s, {s['states']} states: "
               f"last 10 swing-up {l10['swingup_reward']['mean']:7.2f}, hold {l10['hold_reward']['mean']:7.2f}, "
-              f"hold H~ {l10['hold_energy']['mean']:.2f} (target {the_plan['experiments'][n]['config']['task']['target']:g})")
+              f"hold H~ {l10['hold_energy']['mean']:.2f} "
+              f"(target {the_plan['experiments'][n]['config']['task']['target']:g})")
     print(f"wrote {out}/ (summary.json, figures/, one folder per experiment) in {summary['wall_seconds']:.0f} s")
     return 0
 

@@ -363,7 +363,8 @@ def summarize_experiment(exp: Experiment, cfg_dict: dict, g: dict, target: float
     s["blocks_of_10"] = {k: block_means(eps, np.nanmean(g[k], axis=0))
                          for k in ("swingup_reward", "hold_reward", "mean_energy", "hold_energy")}
     hm = np.nanmean(g["hold_energy"], axis=0)
-    s["hold_energy_first_reaches"] = {f"{lv:g}": curves.first_reach(eps, hm, lv) for lv in (round(0.9 * target, 6), 4.3)}
+    s["hold_energy_first_reaches"] = {f"{lv:g}": curves.first_reach(eps, hm, lv)
+                                      for lv in (round(0.9 * target, 6), 4.3)}
     s["grid_exits"] = int(np.nansum(g["grid_exits"]))
     s["explored_fraction"] = float(np.nansum(g["explored"]) / (np.prod(g["explored"].shape) *
                                                                round(cfg_dict["run"]["episode_seconds"] /

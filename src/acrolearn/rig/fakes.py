@@ -22,9 +22,25 @@ from pathlib import Path
 
 import numpy as np
 
-from .mpu6050 import (ACCEL_AFS_SEL, ACCEL_CONFIG, ACCEL_LSB_PER_G, ACCEL_XOUT_H, BURST_LENGTH, CONFIG,
-                      DEVICE_RESET, G0, GYRO_CONFIG, GYRO_FS_SEL, GYRO_LSB_PER_DPS, PWR_MGMT_1, SLEEP,
-                      SMPLRT_DIV, TEMP_LSB_PER_C, TEMP_OFFSET_C, WHO_AM_I)
+from .mpu6050 import (
+    ACCEL_AFS_SEL,
+    ACCEL_CONFIG,
+    ACCEL_LSB_PER_G,
+    ACCEL_XOUT_H,
+    BURST_LENGTH,
+    CONFIG,
+    DEVICE_RESET,
+    G0,
+    GYRO_CONFIG,
+    GYRO_FS_SEL,
+    GYRO_LSB_PER_DPS,
+    PWR_MGMT_1,
+    SLEEP,
+    SMPLRT_DIV,
+    TEMP_LSB_PER_C,
+    TEMP_OFFSET_C,
+    WHO_AM_I,
+)
 from .servo import GpiozeroPwm, PigpioPwm, SysfsPwm
 
 

@@ -633,7 +633,7 @@ class RigRuntime:
                 model.merge(log_s, log_a, log_s2, log_r, n_tr, self.model_terminal, restart)
                 info: dict = {}
 
-                def work():
+                def work(info=info):
                     info.update(model.policy_iteration(self.gamma_decision, self.cfg.learner.evaluation,
                                                        self.cfg.learner.tol, self.cfg.learner.max_policy_iterations))
 
@@ -660,7 +660,8 @@ class RigRuntime:
                            "brake_seconds": brake["seconds"]})
                 if waited:
                     st["pi_wait_seconds"] = round(waited * self.rs.imu.period, 3)
-                self._write({"type": "episode", **{key: (_r(v, 6) if isinstance(v, float) else v) for key, v in st.items()}})
+                self._write({"type": "episode",
+                             **{key: (_r(v, 6) if isinstance(v, float) else v) for key, v in st.items()}})
                 self.log.sync()
                 self.current_episode = None
                 results.append(st)

@@ -223,9 +223,9 @@ def test_reproduce_experiment_writes_curves_figures_summary_and_db(tmp_path, cap
 @pytest.mark.parametrize("argv,msg", [
     (["--only", "ICO_exp,C_huge"], "acrolearn: error: --only: unknown experiment 'C_huge'; allowed: ICO_exp, C_fine, "
                                    "C_coarse, C_idle, C_long, C_mass, C_coarse_long, C_coarse_long_idle"),
-    (["--runs", "0"], "--runs: must be an integer >= 1 and <= 1000, got 0"),
-    (["--episodes", "0"], "--episodes: must be an integer >= 1"),
-    (["--workers", "0"], "--workers: must be an integer >= 1"),
+    (["--runs", "0"], "--runs: must be an integer in [1, 1000] (limit MAX_EXPERIMENT_RUNS), got 0"),
+    (["--episodes", "0"], "--episodes: must be an integer in [1, 1000000]"),
+    (["--workers", "0"], "--workers: must be an integer in [1, 4096]"),
     (["--set", "learn.set.grid.dtheta_deg=7"], "grid.dtheta_deg: must divide 360 deg"),
     (["--set", "learn.set.grid.dthetad=0.5"], "experiment ICO_exp: the grid gives 721 states, the paper's table 1441"),
     (["--set", "learn.set.task.metric_after_s=50"], "task.metric_after_s: the swing-up / hold split must lie inside"),

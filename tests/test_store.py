@@ -357,8 +357,9 @@ def test_v1_database_migrates_and_resumes(tmp_path):
     fresh = tmp_path / "fresh.duckdb"  # the same history with this code: one run each, then two
     assert main(["study", "run", "general", "--db", str(fresh), "--runs", "1", *GENERAL]) == 0
     assert main(["study", "run", "general", "--db", str(fresh), "--runs", "2", *GENERAL]) == 0
-    # the migrated runs are the runs this code writes (but for the commit that wrote them)
-    assert contents(db, drop=("git_commit",)) == contents(fresh, drop=("git_commit",))
+    # the migrated runs are the runs this code writes (but for the version and commit that wrote them)
+    prov = ("git_commit", "acrolearn_version")
+    assert contents(db, drop=prov) == contents(fresh, drop=prov)
 
 
 def test_v1_database_read_only(tmp_path, capsys):

@@ -143,7 +143,7 @@ def test_band_evaluation_matches_a_dense_solve(shape):
     m.evaluate(gamma, "exact")
     np.testing.assert_allclose(m.v, ref, rtol=1e-10, atol=1e-8)
     # the band kernels themselves, compiled and as plain Python
-    from acrolearn import learner as L
+    from acrolearn import banded as L
 
     outs = []
     for f in (lambda fn: fn, py_func):

@@ -218,3 +218,53 @@ def test_rig_learns_on_the_twin_through_the_main_cli_without_numba_or_study(tmp_
     p = _python(code, cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     assert (tmp_path / "r" / "model.npz").exists()
+
+
+# ---------------------------------------------------------------------------- the public API
+def test_each_public_name_resolves_from_its_module_and_has_a_docstring():
+    """``acrolearn.NAME`` for every NAME in ``__all__`` (loaded lazily) is the object of the
+    module that defines it, documented; ``dir(acrolearn)`` lists them."""
+    pytest.importorskip("gymnasium")
+    pytest.importorskip("duckdb")
+    import importlib
+
+    import acrolearn
+
+    assert len(acrolearn.__all__) == len(set(acrolearn.__all__))
+    assert {"load_preset", "Config", "train", "Plant", "TabularPolicy", "EnergyPumping", "SlidingMode",
+            "make_controller", "AcrobotEnergyEnv", "AcrobotRotationEnv", "Store",
+            "load_model"} <= set(acrolearn.__all__)
+    assert set(acrolearn.__all__) <= set(dir(acrolearn))
+    for name in acrolearn.__all__:
+        obj = getattr(acrolearn, name)
+        if name == "__version__":
+            assert isinstance(obj, str) and obj
+            continue
+        assert (obj.__doc__ or "").strip(), f"acrolearn.{name} has no docstring"
+        home = importlib.import_module(f"acrolearn.{acrolearn._LAZY[name]}")
+        assert getattr(home, name) is obj, name
+    from acrolearn.engine import train
+
+    assert acrolearn.train is train
+    with pytest.raises(AttributeError, match="no attribute 'not_a_name'"):
+        acrolearn.not_a_name  # noqa: B018
+
+
+def test_a_public_name_imports_only_what_it_needs():
+    """``acrolearn.load_preset`` loads the config, not numba, the environments or the database;
+    ``from acrolearn import Store`` loads neither the environments nor the figures."""
+    code = ("import sys, json, acrolearn; acrolearn.load_preset('ico');"
+            f"print(json.dumps([m for m in {HEAVY!r} if m in sys.modules]))")
+    assert _json(code) == []
+    code = ("import sys, json; from acrolearn import Store;"
+            "print(json.dumps([Store.__name__, 'gymnasium' in sys.modules, 'matplotlib' in sys.modules]))")
+    assert _json(code) == ["Store", False, False]
+
+
+def test_the_learners_old_import_path_keeps_the_band_solver():
+    """The band solver moved to acrolearn.banded; acrolearn.learner re-exports its names."""
+    from acrolearn import banded, learner
+
+    for name in ("band_extent", "band_fill", "band_lu", "band_subst", "band_solve", "bordered_subst",
+                 "update_solve", "BAND_PAD", "BAND_MAX"):
+        assert getattr(learner, name) is getattr(banded, name), name

@@ -59,6 +59,11 @@ def load_gains(actuator: str, target: str = "") -> dict:
 
 
 def make_controller(kind: str, params: dict, policy=None, cfg: Config | None = None):
+    """The controller ``kind`` (``smc``, ``pumping``, ``learned`` or ``pumping+smc``) with ``params``.
+
+    ``learned`` is a :class:`TabularPolicy` of ``policy`` under ``cfg``; ``pumping+smc`` takes
+    ``params = {"pumping": ..., "smc": ..., "band": ...}``.  An unknown kind raises ConfigError.
+    """
     if kind == "smc":
         return SlidingMode(**params)
     if kind == "pumping":

@@ -10,6 +10,7 @@ workers run.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import time
@@ -558,34 +559,51 @@ def train(cfg: Config, runs: list[int] | None = None, workers: int | None = None
                 results[res.run] = res
         return [results[r] for r in runs]
     import multiprocessing as mp
-    import queue as _q
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures import ProcessPoolExecutor
+
+    from ._signals import sigint_ignored, stop_children
 
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     os.environ.setdefault("MKL_NUM_THREADS", "1")
     ctx = mp.get_context("spawn")
-    manager = ctx.Manager() if progress is not None else None
+    with sigint_ignored():  # the manager and the workers start with Ctrl-C ignored: it reaches this process
+        manager = ctx.Manager() if progress is not None else None
     q = manager.Queue() if manager is not None else None
     text = cfg.to_toml()
     results: dict[int, RunResult] = {}
     try:
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
                                  initargs=(q,)) as ex:
-            pending = {ex.submit(_worker_run, text, g) for g in groups}
-            while pending:
-                done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-                for f in done:
-                    for res in f.result():
-                        results[res.run] = res
-                if q is not None:
-                    while True:
-                        try:
-                            r, ep = q.get_nowait()
-                        except _q.Empty:
-                            break
-                        progress(r, ep)
+            try:
+                with sigint_ignored():
+                    pending = {ex.submit(_worker_run, text, g) for g in groups}
+                _wait_all(pending, results, q, progress)
+            except BaseException:  # Ctrl-C, SIGTERM: stop the workers now rather than wait for their batch
+                ex.shutdown(wait=False, cancel_futures=True)
+                stop_children()
+                raise
     finally:
         if manager is not None:
-            manager.shutdown()
+            with contextlib.suppress(Exception):
+                manager.shutdown()
     return [results[r] for r in runs]
+
+
+def _wait_all(pending, results, q, progress):
+    """Collect the batches' results as they finish, forwarding the workers' progress."""
+    import queue as _q
+    from concurrent.futures import FIRST_COMPLETED, wait
+
+    while pending:
+        done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+        for f in done:
+            for res in f.result():
+                results[res.run] = res
+        if q is not None:
+            while True:
+                try:
+                    r, ep = q.get_nowait()
+                except _q.Empty:
+                    break
+                progress(r, ep)

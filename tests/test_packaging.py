@@ -81,8 +81,14 @@ def test_the_wheel_and_the_sdist_hold_license_version_file_and_data(built):
         license_text = z.read(f"acrolearn-{version}.dist-info/licenses/LICENSE").decode()
     assert "MIT License" in license_text and "acrolearn developers" in license_text
     for f in ("acrolearn/py.typed", "acrolearn/claims.toml", "acrolearn/presets/ico.toml",
-              "acrolearn/rig/paper_data/README.md", "acrolearn/rig/paper_data/exp_swingup_ico.csv"):
+              "acrolearn/rig/paper_data/README.md", "acrolearn/rig/paper_data/exp_swingup_ico.csv",
+              "acrolearn/report/__init__.py", "acrolearn/report/templates/style.css"):
         assert f in names, f
+    # the report's templates, every one that the source tree holds
+    templates = sorted((ROOT / "src/acrolearn/report/templates").glob("*.html.j2"))
+    assert len(templates) >= 5
+    for t in templates:
+        assert f"acrolearn/report/templates/{t.name}" in names, t.name
     # the commit in full, from the wheel that was built from the sdist (setup.cfg's egg_base)
     assert f"__commit_id__ = commit_id = 'g{head}'" in version_py, version_py
     assert f"__version__ = version = '{version}'" in version_py

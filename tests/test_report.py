@@ -146,3 +146,70 @@ def test_general_study_section_compares_the_learners_on_both_actuators(tmp_path)
     from acrolearn.studies import list_studies
 
     assert "general" in list_studies() and "general" not in list_studies(paper_only=True)
+
+
+EVIL = "<script>alert(1)</script>"
+
+
+def test_values_from_the_run_folder_and_the_database_reach_the_page_escaped(tmp_path, capsys):
+    """A name and a description with markup and quotes (recorded into a training folder and a
+    database) appear as text on the page: escaped in the tables, the captions (attributes
+    included), the TOML and the title, never as markup."""
+    from acrolearn.cli import main
+
+    name = f"evil\"'{EVIL}"
+    desc = f"a description & {EVIL}"
+    code = main(["train", "--preset", "ico", "--runs", "1", "--episodes", "2", "--episode-seconds", "3", "--quiet",
+                 "--no-greedy", "--workers", "1", "--set", f"name={name}", "--set", f"description={desc}",
+                 "--out", str(tmp_path / "run"), "--db", str(tmp_path / "t.duckdb")])
+    assert code == 0, capsys.readouterr().err
+    for args in (["--run", str(tmp_path / "run")], ["--db", str(tmp_path / "t.duckdb")]):
+        out = tmp_path / f"rep{args[0]}"
+        assert main(["report", *args, "--out", str(out)]) == 0, capsys.readouterr().err
+        page = (out / "index.html").read_text()
+        assert "<script" not in page and "alert(1)</" not in page, args
+        assert "&lt;script&gt;alert(1)&lt;/script&gt;" in page
+        assert "a description &amp; &lt;script&gt;" in page  # the table's description cell
+        # the label in a figure's alt attribute: both quotes escaped, the attribute stays closed
+        alts = re.findall(r'<img src="[^"]+" alt="([^"]*)"', page)
+        assert alts and all("'" not in a for a in alts)
+        assert any("evil&#34;&#39;&lt;script&gt;" in a for a in alts), alts
+        if args[0] == "--run":
+            assert "<title>acrolearn report: evil&#34;&#39;&lt;script&gt;" in page
+
+
+def test_the_templates_escape_with_autoescape_on():
+    """Every template of the package renders through the autoescaping environment."""
+    from importlib.resources import files
+
+    from acrolearn.report.figures import FigureRef
+    from acrolearn.report.html import environment, render
+
+    env = environment()
+    names = sorted(p.name for p in files("acrolearn.report").joinpath("templates").iterdir()
+                   if p.name.endswith(".html.j2"))
+    assert set(env.list_templates(filter_func=lambda n: n.endswith(".html.j2"))) == set(names)
+    for n in names:
+        assert env.autoescape is True or env.autoescape(n), n
+    html = render("toc.html.j2", s={"links": [("x", EVIL)]})
+    assert EVIL not in html and "&lt;script&gt;" in html
+    fig = env.get_template("macros.html.j2").module.figure(FigureRef("a-b", 'say "hi" <b>'))
+    assert 'alt="say &#34;hi&#34; &lt;b&gt;"' in str(fig)
+
+
+def test_no_html_outside_the_templates_and_small_modules():
+    """The report's Python modules hand data to the templates: no tag in their code, and each
+    module stays about 400 lines at most."""
+    from pathlib import Path
+
+    import acrolearn.report as rep
+
+    mods = sorted(Path(rep.__file__).parent.glob("*.py"))
+    assert len(mods) >= 6
+    for p in mods:
+        text = p.read_text()
+        assert len(text.splitlines()) <= 400, p.name
+        code = re.sub(r'"""(.*?)"""', "", text, flags=re.S)  # docstrings may name a file as <template>
+        tags = re.findall(r"</?(?:html|head|body|h[1-6]|p|a|b|br|ul|li|td|th|tr|table|code|small|img|figure|pre|"
+                          r"details|sub)[\s>]", code)
+        assert tags == [], (p.name, tags)

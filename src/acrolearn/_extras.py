@@ -2,7 +2,7 @@
 
 The base install (numpy, scipy, tomli-w) is what the rig needs on a Raspberry Pi.  The
 simulation side needs ``acrolearn[fast]`` (numba) and ``acrolearn[study]`` (duckdb, pyarrow,
-matplotlib, rich).  A command whose extra is missing stops before it does anything, with one
+matplotlib, rich, jinja2).  A command whose extra is missing stops before it does anything, with one
 line naming the extra to install, and exit status 2::
 
     acrolearn: error: this command needs acrolearn[study] (missing: duckdb); pip install 'acrolearn[study]'
@@ -22,7 +22,7 @@ __all__ = ["EXTRAS", "COMMANDS", "MissingExtra", "command_path", "missing_module
 #: every extra that a command may need -> the modules it provides (import names)
 EXTRAS: dict[str, tuple[str, ...]] = {
     "fast": ("numba",),
-    "study": ("duckdb", "pyarrow", "matplotlib", "rich"),
+    "study": ("duckdb", "pyarrow", "matplotlib", "rich", "jinja2"),
     "gym": ("gymnasium",),
     "ray": ("ray",),
 }

@@ -191,7 +191,8 @@ def test_the_templates_escape_with_autoescape_on():
     assert set(env.list_templates(filter_func=lambda n: n.endswith(".html.j2"))) == set(names)
     for n in names:
         assert env.autoescape is True or env.autoescape(n), n
-    html = render("toc.html.j2", s={"links": [("x", EVIL)]})
+    html = render("toc.html.j2", s={"actuators": [("paper", [("x", EVIL)])], "general": False, "robustness": False,
+                                    "experiments": False})
     assert EVIL not in html and "&lt;script&gt;" in html
     fig = env.get_template("macros.html.j2").module.figure(FigureRef("a-b", 'say "hi" <b>'))
     assert 'alt="say &#34;hi&#34; &lt;b&gt;"' in str(fig)

@@ -35,17 +35,9 @@ def _write_atomically(out: Path, fill, *, overwrite: bool = False, protect=(), c
 def _toc(acts, studies, *, general: bool, robust: bool, exps: bool) -> tuple[str, dict]:
     from .study import study_anchor
 
-    links = []
-    for act in acts:
-        links.append((f"claims-{act}", f"claims, {act} actuator"))
-        links.extend((study_anchor(s["study"], act), f"{s['study']} ({act})") for s in studies if s["actuator"] == act)
-    if general:
-        links.append(("general", "the general learner beside the paper's"))
-    if robust:
-        links.append(("robustness", "robustness"))
-    if exps:
-        links.append(("experiments", "the experimental study on the rig's twin"))
-    return "toc.html.j2", {"links": links}
+    per_act = [(act, [(study_anchor(s["study"], act), s["study"]) for s in studies if s["actuator"] == act])
+               for act in acts]
+    return "toc.html.j2", {"actuators": per_act, "general": general, "robustness": robust, "experiments": exps}
 
 
 def build_db_report(store, out: Path, actuators: list[str] | None = None, *, overwrite: bool = False,

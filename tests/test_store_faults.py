@@ -257,7 +257,7 @@ def test_a_part_of_the_path_is_a_file(tmp_path, capsys):
 
 def test_classification_is_by_class(tmp_path):
     """A DuckDB error whose text happens to contain "lock" (as "block" does) is not a lock."""
-    from acrolearn.store import _classify
+    from acrolearn.store.errors import classify as _classify
 
     p = tmp_path / "x.duckdb"
     corrupt = duckdb.Error("Corrupt database file: computed checksum 1 does not match stored checksum 2 in block "

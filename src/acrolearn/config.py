@@ -365,11 +365,14 @@ class LearnerParams:
     tol: float = real(1e-3, gt=0)
     max_policy_iterations: int = integer(100, ge=1, le=MAX_POLICY_ITERATIONS)
     successor_slots: int = integer(8, ge=1, le=4096)
-    elbow_cells: int = integer(1, ge=1, le=360, note="(1: elbow angle not in the state)")
-    elbow_memory: str = choice("none", ("none", "direction", "last_action"))
-    hold_steps: int = integer(1, ge=1, le=1000)
-    epsilon_decay: float = real(0.0, ge=0)
-    explore_decisions: int = integer(1, ge=1, le=10_000, note="(1: the paper's one-decision exploration)")
+    # the general learner's options came after the first stored results (0.1.dev): since= leaves
+    # them out of the config identity at their defaults, the paper's learner (acrolearn.store.identity)
+    elbow_cells: int = integer(1, ge=1, le=360, note="(1: elbow angle not in the state)", since="0.1")
+    elbow_memory: str = choice("none", ("none", "direction", "last_action"), since="0.1")
+    hold_steps: int = integer(1, ge=1, le=1000, since="0.1")
+    epsilon_decay: float = real(0.0, ge=0, since="0.1")
+    explore_decisions: int = integer(1, ge=1, le=10_000, note="(1: the paper's one-decision exploration)",
+                                     since="0.1")
 
     def __post_init__(self):
         validate(self, "learner")
@@ -399,7 +402,7 @@ class RunParams:
     episode_seconds: float = real(1000.0, gt=0)
     dt: float = real(0.01, gt=0)
     substeps: int = integer(1, ge=1, le=MAX_SUBSTEPS)
-    runs: int = integer(10, ge=1, le=MAX_RUNS)
+    runs: int = integer(10, ge=1, le=MAX_RUNS, identity=False)  # run r has seed + r
     seed: int = integer(0, ge=0, le=SEED_MAX)
     record_episodes: tuple[int, ...] = int_list((1, 100, -1), ge=-MAX_EPISODES, le=MAX_EPISODES,
                                                 note="(1-based; negative counts from the end)")
@@ -433,8 +436,8 @@ SECTIONS = ("plant", "actuator", "grid", "task", "learner", "run")
 class Config:
     """A whole, validated training configuration."""
 
-    name: str = plain_str("ico")
-    description: str = plain_str("")
+    name: str = plain_str("ico", identity=False)
+    description: str = plain_str("", identity=False)
     plant: Any = field(default_factory=SimPlant)
     actuator: ActuatorParams = field(default_factory=ActuatorParams)
     grid: GridParams = field(default_factory=GridParams)

@@ -4,7 +4,8 @@ A :class:`Domain` is a type (``float``, ``int``, ``str``, ``bool``, a list of in
 table) with bounds (open or closed, where an upper bound may be a named :class:`Limit`),
 whether infinity is allowed, or a set of choices.  A dataclass field carries it in its
 metadata (:func:`real`, :func:`integer`, :func:`choice`, :func:`flag`, :func:`int_list`,
-:func:`str_list`, :func:`table`), and
+:func:`str_list`, :func:`table`, :func:`plain_str`), each of which also takes the identity
+metadata ``since=`` and ``identity=`` (see :mod:`acrolearn.store.identity`), and
 
 - :func:`validate` checks every field of a dataclass instance (``__post_init__``),
 - :func:`coerce` brings a TOML or ``--set`` value to the field's type,
@@ -18,11 +19,11 @@ from __future__ import annotations
 
 import argparse
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields
 from typing import Any
 
 __all__ = ["Domain", "Limit", "real", "integer", "choice", "flag", "int_list", "str_list", "table", "domain_of",
-           "domains", "validate", "coerce", "arg_type", "check", "SEED_MAX", "fail"]
+           "domains", "validate", "coerce", "arg_type", "check", "SEED_MAX", "fail", "SINCE", "IDENTITY"]
 
 
 class Limit(int):
@@ -246,53 +247,73 @@ class Domain:
 
 
 # ---- field declarations ------------------------------------------------------------
+# Identity metadata (read by acrolearn.store.identity.config_id), given to any helper below:
+# ``since="0.1"``: the field was added after results were first stored; it is left out of a
+# configuration's identity while it is at its default, so adding it keeps every stored id.
+# ``identity=False``: the field never changes what a run computes (a name, the number of runs)
+# and is not part of the identity at all.
+SINCE = "since"
+IDENTITY = "identity"
+
+
 def _bounds(ge=None, gt=None, le=None, lt=None) -> dict:
     return {"lo": gt if gt is not None else ge, "lo_open": gt is not None,
             "hi": lt if lt is not None else le, "hi_open": lt is not None}
 
 
-def _field(default, dom: Domain, factory=None):
-    md = {"domain": dom}
+def _field(default, dom: Domain, factory=None, since: str | None = None, identity: bool = True):
+    md: dict[str, Any] = {"domain": dom}
+    if since is not None:
+        if default is MISSING and factory is None:
+            raise TypeError("a field added later (since=...) needs a default: it is left out of the identity "
+                            "while at its default")
+        md[SINCE] = str(since)
+    if not identity:
+        md[IDENTITY] = False
     if factory is not None:
         return field(default_factory=factory, metadata=md)
     return field(default=default, metadata=md)
 
 
-def real(default, *, ge=None, gt=None, le=None, lt=None, inf=False, note=""):
+def real(default, *, ge=None, gt=None, le=None, lt=None, inf=False, note="", since=None, identity=True):
     """A float field (finite unless ``inf``)."""
-    return _field(default, Domain("float", inf=inf, note=note, **_bounds(ge, gt, le, lt)))
+    return _field(default, Domain("float", inf=inf, note=note, **_bounds(ge, gt, le, lt)), since=since,
+                  identity=identity)
 
 
-def integer(default, *, ge=None, gt=None, le=None, lt=None, note=""):
+def integer(default, *, ge=None, gt=None, le=None, lt=None, note="", since=None, identity=True):
     """An int field; give sizes an upper bound (a :class:`Limit`)."""
-    return _field(default, Domain("int", note=note, **_bounds(ge, gt, le, lt)))
+    return _field(default, Domain("int", note=note, **_bounds(ge, gt, le, lt)), since=since, identity=identity)
 
 
-def choice(default, choices, note=""):
+def choice(default, choices, note="", *, since=None, identity=True):
     kind = "int" if all(isinstance(c, int) and not isinstance(c, bool) for c in choices) else "str"
-    return _field(default, Domain(kind, choices=tuple(choices), note=note))
+    return _field(default, Domain(kind, choices=tuple(choices), note=note), since=since, identity=identity)
 
 
-def flag(default):
-    return _field(default, Domain("bool"))
+def flag(default, *, since=None, identity=True):
+    return _field(default, Domain("bool"), since=since, identity=identity)
 
 
-def int_list(default, *, ge=None, le=None, min_len=0, max_len=None, nonzero=False, note=""):
+def int_list(default, *, ge=None, le=None, min_len=0, max_len=None, nonzero=False, note="", since=None,
+             identity=True):
     item = Domain("int", note="other than 0" if nonzero else "", **_bounds(ge, None, le, None))
-    return _field(default, Domain("ints", item=item, min_len=min_len, max_len=max_len, note=note))
+    return _field(default, Domain("ints", item=item, min_len=min_len, max_len=max_len, note=note), since=since,
+                  identity=identity)
 
 
-def str_list(default, choices=(), *, min_len=0, max_len=None, note="", item_note=""):
+def str_list(default, choices=(), *, min_len=0, max_len=None, note="", item_note="", since=None, identity=True):
     item = Domain("str", choices=tuple(choices), note=item_note)
-    return _field(default, Domain("strs", item=item, min_len=min_len, max_len=max_len, note=note))
+    return _field(default, Domain("strs", item=item, min_len=min_len, max_len=max_len, note=note), since=since,
+                  identity=identity)
 
 
-def table(factory=dict):
-    return _field(None, Domain("table"), factory=factory)
+def table(factory=dict, *, since=None, identity=True):
+    return _field(None, Domain("table"), factory=factory, since=since, identity=identity)
 
 
-def plain_str(default):
-    return _field(default, Domain("str"))
+def plain_str(default, *, since=None, identity=True):
+    return _field(default, Domain("str"), since=since, identity=identity)
 
 
 # ---- use ---------------------------------------------------------------------------

@@ -292,6 +292,70 @@ def test_ctrl_c_inside_a_store_call_arrives_after_it(tmp_path):
         assert s.done_runs(cid) == set()
 
 
+def test_every_store_method_is_shielded_explicitly():
+    """The shield is a decorator on each method where it is defined (nothing patched at import): every
+    public method of every part of the Store carries it, so a new method without it fails here."""
+    import inspect
+
+    from acrolearn.store import database, export, readers, writers
+
+    parts = (database.Database, writers.Writers, readers.Readers, export.Exports)
+    public = {}
+    for part in parts:
+        for name, fn in vars(part).items():
+            if inspect.isfunction(fn) and (not name.startswith("_") or name in ("__init__", "__exit__")):
+                public[name] = fn
+                assert getattr(fn, "shielded", False), f"{part.__name__}.{name} is not @shielded"
+                assert getattr(Store, name) is fn
+    assert {"__init__", "close", "__exit__", "register_config", "write_run", "study_status", "episode_matrix",
+            "export_parquet", "table_rows"} <= set(public)
+
+
+def test_the_shield_nests_and_restores_the_handler():
+    from acrolearn.store.shield import shielded
+
+    seen = []
+
+    class Thing:
+        path = Path("x.duckdb")
+
+        @shielded
+        def outer(self):
+            self.inner()
+            seen.append(signal.getsignal(signal.SIGINT) is signal.default_int_handler)
+            return "done"
+
+        @shielded
+        def inner(self):
+            os.kill(os.getpid(), signal.SIGINT)  # held back until the outermost call ends
+            seen.append("inner")
+
+        @shielded
+        def fails(self):
+            raise duckdb.IOException('Could not set lock on file "x": Conflicting lock is held in python')
+
+    with pytest.raises(KeyboardInterrupt):
+        Thing().outer()
+    assert seen == ["inner", False]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    from acrolearn.store import StoreRuntimeError
+
+    with pytest.raises(StoreRuntimeError, match="locked by another process"):
+        Thing().fails()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_the_store_package_keeps_the_names_imported_from_acrolearn_store():
+    import acrolearn.store as st
+
+    for name in ("Store", "StoreInputError", "StoreRuntimeError", "config_id", "SCHEMA_VERSION", "TABLES",
+                 "TIMING_COLUMNS", "FORMAT", "_classify"):
+        assert hasattr(st, name), name
+    from acrolearn.store.errors import StoreInputError as E
+
+    assert E is StoreInputError
+
+
 # ----------------------------------------------------------------------------- records and schema versions
 # tests/data/store-v1-general.duckdb.gz: a schema-1 database written by the code before schema 2
 # (main at abc4366) with `acrolearn study run general --db F --runs 1` and GENERAL's --set values.

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from acrolearn.rig.cli import add_rig_parser, main
+from acrolearn.cli.rig import add_rig_parser, main
 
 SHORT = ["--set", "learn.set.run.episode_seconds=4.0", "--set", "learn.set.task.metric_after_s=2.0"]
 
@@ -117,7 +117,7 @@ def test_runtime_runs_on_cpython_without_numba_or_the_training_extras(tmp_path):
         "import sys\n"
         "for m in ('numba', 'pyarrow', 'duckdb', 'matplotlib', 'rich', 'gymnasium'): sys.modules[m] = None\n"
         "import acrolearn._jit as j; assert not j.NUMBA_AVAILABLE and not j.JIT_ENABLED\n"
-        "from acrolearn.rig.cli import main\n"
+        "from acrolearn.cli.rig import main\n"
         f"sys.exit(main(['rig', 'learn', '--device', 'twin', '--episodes', '1', '--out', {str(tmp_path / 'r')!r},"
         " '--set', 'learn.set.run.episode_seconds=2.0', '--set', 'learn.set.task.metric_after_s=1.0']))\n"
     )

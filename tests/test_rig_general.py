@@ -156,7 +156,7 @@ def test_general_learner_runs_on_cpython_without_numba(tmp_path):
         "import sys\n"
         "for m in ('numba', 'pyarrow', 'duckdb', 'matplotlib', 'rich', 'gymnasium'): sys.modules[m] = None\n"
         "import acrolearn._jit as j; assert not j.JIT_ENABLED\n"
-        "from acrolearn.rig.cli import main\n"
+        "from acrolearn.cli.rig import main\n"
         f"sys.exit(main(['rig', 'learn', '--device', 'twin', '--episodes', '1', '--out', {str(tmp_path / 'r')!r},"
         " '--set', 'learn.set.run.episode_seconds=2.0', '--set', 'learn.set.task.metric_after_s=1.0',"
         " '--set', 'learn.set.learner.elbow_cells=12', '--set', 'learn.set.learner.elbow_memory=direction',"

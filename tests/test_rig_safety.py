@@ -16,7 +16,7 @@ import pytest
 
 from acrolearn.outputs import MANIFEST, read_manifest
 from acrolearn.rig import runtime as R
-from acrolearn.rig.cli import main
+from acrolearn.cli.rig import main
 
 SHORT = ["--set", "learn.set.run.episode_seconds=4.0", "--set", "learn.set.task.metric_after_s=2.0"]
 SRC = str(Path(__file__).resolve().parents[1] / "src")
@@ -123,7 +123,8 @@ def test_bad_options_are_refused_at_parse_time(argv, opt, capsys, tmp_path, monk
 
 
 def test_zero_is_a_value_not_a_missing_option():
-    from acrolearn.rig.cli import _Parser, add_experiment_parser, add_rig_parser
+    from acrolearn.cli.experiment import add_experiment_parser
+    from acrolearn.cli.rig import _Parser, add_rig_parser
 
     p = _Parser(prog="acrolearn")
     sub = p.add_subparsers(dest="cmd", parser_class=_Parser)
@@ -373,7 +374,7 @@ def _limited(argv, limit, stage_hook=""):
         "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
         f"{stage_hook}"
         + (f"resource.setrlimit(resource.RLIMIT_FSIZE, ({limit}, {limit}))\n" if limit is not None else "") +
-        "from acrolearn.rig.cli import main\n"
+        "from acrolearn.cli.rig import main\n"
         f"sys.exit(main({argv!r}))\n"
     )
     env = {**os.environ, "PYTHONPATH": SRC, "PYTHONDONTWRITEBYTECODE": "1"}
@@ -428,7 +429,7 @@ def test_reproduce_experiment_sigterm_stops_the_workers_runs(tmp_path):
 
     argv = ["reproduce", "experiment", "--only", "ICO_exp", "--runs", "2", "--episodes", "500", "--workers", "2",
             "--out", str(tmp_path / "exp"), *SHORT]
-    code = ("import sys\nif __name__ == '__main__':\n    from acrolearn.rig.cli import main\n"
+    code = ("import sys\nif __name__ == '__main__':\n    from acrolearn.cli.rig import main\n"
             f"    sys.exit(main({argv!r}))\n")
     script = tmp_path / "run.py"
     script.write_text(code)

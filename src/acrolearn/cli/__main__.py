@@ -1,0 +1,11 @@
+"""``python -m acrolearn.cli``: the ``acrolearn`` command line."""
+
+import sys
+
+try:
+    from .app import entry
+except KeyboardInterrupt:  # Ctrl-C while the package (numba, numpy) is still importing
+    print("acrolearn: error: interrupted before anything was written", file=sys.stderr)
+    sys.exit(130)
+
+entry()

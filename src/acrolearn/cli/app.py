@@ -1,0 +1,108 @@
+"""The ``acrolearn`` command line: the parser assembled from each command group's
+``add_parser(sub)``, the dispatch, and the signal handling.
+
+Exit codes: 0 success; 2 bad input (config, argument, file), with one line naming the
+field and what is allowed, and nothing written; 1 a failure at run time (disk full, a
+file-size limit, a locked database), with one line; 130 Ctrl-C and 143 SIGTERM, with one
+line that says what was saved.  Every output folder goes through
+:func:`acrolearn.outputs.staged_output`: checked before any work, written to a staging
+folder, moved into place when complete; a folder acrolearn did not write is never replaced.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+
+from . import compare, control, export, presets, report, reproduce, rig, study, train
+from .common import Terminated, UsageError, _err, _Parser
+
+#: the command groups, in the order of ``acrolearn --help``
+GROUPS = (presets, train, study, control, compare, rig, report, reproduce, export)
+
+
+def make_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="acrolearn", description="Learning-based energy control of an Acrobot (Dostal et al.)")
+    from .. import __version__
+
+    p.add_argument("--version", action="version", version=f"acrolearn {__version__}")
+    sub = p.add_subparsers(dest="cmd", parser_class=_Parser)
+    for group in GROUPS:
+        group.add_parser(sub)
+    return p
+
+
+def _on_sigterm(signum, frame):
+    import multiprocessing
+
+    for child in multiprocessing.active_children():  # worker pools: stop now, not after their batch
+        child.terminate()
+    raise Terminated()
+
+
+def _unraisable(hook):
+    """A ``sys.unraisablehook`` that does not let SIGTERM be lost: where Python can only ignore
+    an exception (a ctypes callback of numba's compiler, a ``__del__``), a :class:`Terminated`
+    raised there is delivered again a moment later, outside it."""
+
+    def on_unraisable(u):
+        if isinstance(u.exc_value, Terminated):
+            import threading
+
+            t = threading.Timer(0.05, os.kill, (os.getpid(), signal.SIGTERM))
+            t.daemon = True
+            t.start()
+            return
+        hook(u)
+
+    return on_unraisable
+
+
+def main(argv=None) -> int:
+    """The command line. Ctrl-C at any moment (parsing, opening a database, printing the summary)
+    ends with one line and exit status 130, SIGTERM with one line and 143; a command that
+    writes says what it saved, and leaves no staging folder behind."""
+    import threading
+
+    old, old_hook = None, sys.unraisablehook
+    if threading.current_thread() is threading.main_thread():
+        old = signal.signal(signal.SIGTERM, _on_sigterm)  # unwinds like Ctrl-C: staging folders are removed
+        sys.unraisablehook = _unraisable(old_hook)
+    try:
+        parser = make_parser()
+        try:
+            args = parser.parse_args(argv)
+        except UsageError as e:
+            print(f"acrolearn: error: {e}", file=sys.stderr)
+            return 2
+        if not getattr(args, "func", None):
+            parser.print_help()
+            return 2
+        from .._extras import check_command  # an extra the command needs is missing: one line, exit 2
+
+        if (missing := check_command(args)) is not None:
+            return _err(missing, 2)
+        return args.func(args)
+    except KeyboardInterrupt:
+        return _err("interrupted", 130)
+    except Terminated:
+        return _err("terminated", 143)
+    except Exception as e:  # a database fault found mid-command (a corrupt block read late): one line
+        store = sys.modules.get("acrolearn.store")
+        if store is not None and isinstance(e, (store.StoreInputError, store.StoreRuntimeError)):
+            return _err(str(e), 2 if isinstance(e, store.StoreInputError) else 1)
+        raise
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGTERM, old)
+            sys.unraisablehook = old_hook
+
+
+def entry() -> None:
+    """The ``acrolearn`` console script: `main`, then an exit that a late Ctrl-C cannot turn
+    into a traceback (the work is done and saved by then)."""
+    rc = main()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    sys.exit(rc)

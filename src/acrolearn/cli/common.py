@@ -1,0 +1,224 @@
+"""What every command of the command line shares.
+
+- the parser class (:class:`_Parser`: a usage error is one line, exit 2) and the one-line error
+  (:func:`_err`);
+- the exception-to-exit-code mapping: :class:`Terminated` / :data:`STOPPED` / :func:`_stopped`
+  for Ctrl-C (130) and SIGTERM (143), :class:`_Saved` + :func:`_fault` for a writing command
+  (interrupt, changed target, database fault, failed write: each line says what was saved);
+- the one staged-output context manager (:func:`_staged`, over
+  :func:`acrolearn.outputs.staged_output`) and its check before any work (:func:`_check_out`);
+- opening the results database (:func:`_open_store`, :func:`_open_read`), ``--set`` items
+  (:func:`_overrides`), the rich progress bar (:func:`progress_bar`);
+- the parent parsers (argparse ``parents=``) of the options repeated across commands.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import sys
+from pathlib import Path
+
+from ..config import parse_override
+
+ACTUATORS = ("paper", "physical")
+
+
+class UsageError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _err(msg: str, code: int) -> int:
+    print(f"acrolearn: error: {msg}", file=sys.stderr)
+    return code
+
+
+class Terminated(SystemExit):
+    """Raised in the main thread by SIGTERM (see :func:`acrolearn.cli.app.main`): like Ctrl-C it unwinds every
+    ``with`` block, so staging folders are removed; ``except Exception`` does not catch it."""
+
+    def __init__(self):
+        super().__init__(143)
+
+
+STOPPED = (KeyboardInterrupt, Terminated)
+
+
+def _stopped(e: BaseException, saved: str) -> int:
+    """One line for Ctrl-C (exit 130) or SIGTERM (exit 143), saying what was saved."""
+    if isinstance(e, Terminated):
+        return _err(f"terminated; {saved}", 143)
+    return _err(f"interrupted; {saved}", 130)
+
+
+def _first_line(e: BaseException) -> str:
+    if isinstance(e, OSError) and e.strerror:
+        return e.strerror
+    text = str(e).strip()
+    return text.splitlines()[0] if text else type(e).__name__
+
+
+def _staged(out, command: str, *, overwrite: bool = False, option: str = "--out", protect=(),
+            config_toml: str | None = None, extra: dict | None = None, state: dict | None = None):
+    """:func:`acrolearn.outputs.staged_output` for ``out`` (checked before, with
+    :func:`_check_out`), or a context that yields None when ``out`` is not given."""
+    from ..outputs import staged_output
+
+    if out is None:
+        return contextlib.nullcontext(None)
+    return staged_output(out, command, overwrite=overwrite, option=option, protect=protect, config_toml=config_toml,
+                         extra=extra, checked=True, state=state)
+
+
+class _Saved:
+    """What a writing command has saved so far, for the one line of an interrupt or fault.
+
+    ``db_text(items)`` words what reached ``--db`` (``items``: what the command appended
+    to :attr:`items` after each database write); :attr:`state` is handed to
+    :func:`acrolearn.outputs.staged_output`, which sets ``state["written"]`` once ``--out``
+    is in place.  The text never claims more than what is on disk.
+    """
+
+    def __init__(self, out, db_text):
+        self.out, self.db_text = out, db_text
+        self.items: list = []
+        self.state: dict = {}
+
+    def __str__(self) -> str:
+        written = self.state.get("written", False)
+        parts = [self.db_text(self.items)] if self.items else []
+        if self.out is not None:
+            parts.append(f"{self.out} written" if written else f"--out {self.out} not written")
+        return ", ".join(parts) if self.items or written else "nothing written"
+
+
+def _fault(e: BaseException, saved: _Saved) -> int:
+    """Exit code and one line for an interrupt (130/143), a changed target (2), a database
+    fault (1) or a failed write (1), each saying what was saved."""
+    from ..outputs import OutputError
+
+    if isinstance(e, STOPPED):
+        return _stopped(e, str(saved))
+    if isinstance(e, OutputError):  # the target changed while the command ran
+        return _err(f"{e} ({saved})", 2)
+    if isinstance(e, OSError):  # disk full, file-size limit
+        return _err(f"writing {saved.out} failed: {_first_line(e)}; {saved}", 1)
+    return _err(f"{e}; {saved}", 1)  # StoreRuntimeError
+
+
+def _check_out(out, *, overwrite: bool = False, option: str = "--out", protect=()):
+    """Check ``out`` before any work (:func:`acrolearn.outputs.check_target`); OutputError if unusable."""
+    from ..outputs import check_target
+
+    if out is not None:
+        check_target(Path(out), option=option, overwrite=overwrite, protect=protect)
+
+
+def _open_store(db):
+    """Open ``--db`` for writing: ``(store, None)``, or ``(None, exit code)`` after one line."""
+    from ..store import Store, StoreInputError, StoreRuntimeError
+
+    if db is None:
+        return None, None
+    try:
+        return Store(db), None
+    except (StoreInputError, StoreRuntimeError) as e:
+        return None, _err(str(e), 2 if isinstance(e, StoreInputError) else 1)
+
+
+def _open_read(db):
+    from ..store import Store
+
+    return Store(db, read_only=True)
+
+
+def _overrides(items):
+    out = {}
+    for item in items or []:
+        k, v = parse_override(item)
+        out[k] = v
+    return out
+
+
+def progress_bar():
+    """The rich progress bar of a long command (on stderr, shown only on a terminal): each task
+    names its unit in the field ``unit`` (``prog.add_task(..., unit="episodes")``)."""
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    console = Console(stderr=True)
+    return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                    TextColumn("{task.fields[unit]}"), TimeElapsedColumn(), TimeRemainingColumn(),
+                    transient=False, console=console, disable=not console.is_terminal)
+
+
+# ----------------------------------------------------------------------------- parent parsers
+# Each call makes a new parent parser (argparse copies a parent's actions by reference: one
+# parser per command keeps one command's default or help from leaking into another's).
+def _parent() -> argparse.ArgumentParser:
+    return argparse.ArgumentParser(add_help=False)
+
+
+def db_option(default: str | None = None, help: str | None = None) -> argparse.ArgumentParser:
+    """``--db FILE``: the results database."""
+    p = _parent()
+    p.add_argument("--db", default=default, help=help)
+    return p
+
+
+def workers_option(help: str | None = None) -> argparse.ArgumentParser:
+    """``--workers N``: processes, checked against the declared domain at parse time."""
+    from ..domains import WORKERS, arg_type
+
+    p = _parent()
+    p.add_argument("--workers", type=arg_type(WORKERS), help=help)
+    return p
+
+
+def json_option(help: str | None = None) -> argparse.ArgumentParser:
+    """``--json``: print the result as one JSON object."""
+    p = _parent()
+    p.add_argument("--json", action="store_true", help=help)
+    return p
+
+
+def quiet_option() -> argparse.ArgumentParser:
+    """``--quiet``: no progress bar."""
+    p = _parent()
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+def set_option(help: str | None = None) -> argparse.ArgumentParser:
+    """``--set SECTION.FIELD=VALUE`` (repeatable): override a parameter."""
+    p = _parent()
+    p.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE", help=help)
+    return p
+
+
+def out_options(default: str | None = None, help: str | None = None,
+                overwrite_help: str | None = None) -> argparse.ArgumentParser:
+    """``--out DIR`` and ``--overwrite`` (replace only an earlier output of acrolearn's)."""
+    p = _parent()
+    p.add_argument("--out", default=default, help=help)
+    p.add_argument("--overwrite", action="store_true", help=overwrite_help)
+    return p
+
+
+def actuator_option(default: str | None = None, both: bool = False) -> argparse.ArgumentParser:
+    """``--actuator paper|physical`` (or ``both``)."""
+    p = _parent()
+    p.add_argument("--actuator", choices=[*ACTUATORS, "both"] if both else list(ACTUATORS), default=default)
+    return p

@@ -1,0 +1,45 @@
+"""``acrolearn report``: a static HTML report of a results database or of one training folder."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..config import ConfigError
+from .common import STOPPED, _check_out, _err, _first_line, _open_read, _stopped, db_option, out_options
+
+
+def cmd_report(args) -> int:
+    from ..outputs import OutputError
+    from ..report import ReportInputError, build_db_report, build_run_report
+    from ..store import StoreInputError, StoreRuntimeError
+
+    if (args.db is None) == (args.run is None):
+        return _err("report: give exactly one of --db FILE or --run DIR", 2)
+    try:
+        _check_out(args.out, overwrite=args.overwrite, protect=[args.db, args.run])
+        if args.run is not None:
+            path = build_run_report(Path(args.run), Path(args.out), overwrite=args.overwrite)
+        else:
+            with _open_read(args.db) as store:
+                path = build_db_report(store, Path(args.out), [args.actuator] if args.actuator else None,
+                                       overwrite=args.overwrite)
+    except STOPPED as e:
+        return _stopped(e, f"the report was not written ({args.out} is as it was)")
+    except (ReportInputError, StoreInputError, ConfigError, OutputError) as e:
+        return _err(str(e), 2)
+    except StoreRuntimeError as e:
+        return _err(str(e), 1)
+    except OSError as e:
+        return _err(f"writing {args.out} failed: {_first_line(e)}; nothing written", 1)
+    print(f"report written to {path}")
+    return 0
+
+
+def add_parser(sub) -> None:
+    rp = sub.add_parser("report", help="write a static HTML report (figures, tables, claims)",
+                        parents=[db_option(help="results database"),
+                                 out_options("report", "output folder (default: report/)",
+                                             "replace an earlier report (a folder acrolearn wrote)")])
+    rp.add_argument("--run", help="one `acrolearn train --out` folder")
+    rp.add_argument("--actuator", choices=["paper", "physical"], help="only this actuator's studies")
+    rp.set_defaults(func=cmd_report)

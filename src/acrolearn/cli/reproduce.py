@@ -46,7 +46,7 @@ def cmd_reproduce(args) -> int:
     except OutputError as e:
         return _err(str(e), 2)
     names = list(list_studies(paper_only=True))
-    code, summary = run_studies_cli(names, args, title="simulation study")  # one line on a failure
+    code, summary = run_studies_cli(names, args, title="simulation study")
     if code:
         return code
     try:

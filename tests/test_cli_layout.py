@@ -42,3 +42,27 @@ def test_parent_parsers_keep_each_commands_defaults():
     assert p.parse_args(["train"]).db is None and p.parse_args(["study", "run", "mass"]).db == "results.duckdb"
     assert p.parse_args(["report"]).out == "report" and p.parse_args(["train"]).out is None
     assert p.parse_args(["reproduce", "experiment"]).out == "experiment"
+
+
+def test_the_training_summary_is_a_library_function():
+    """`acrolearn train`'s summary comes from acrolearn.training (the CLI only prints it): the
+    speed and time shares from the results, the record entered after them, no greedy part unasked."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from acrolearn.config import load_preset
+    from acrolearn.training import greedy_window, summarize_training
+
+    cfg = load_preset("ico", {"run.runs": 2, "run.episodes": 40, "run.episode_seconds": 5.0})
+    res = [SimpleNamespace(episodes={"mean_reward": np.linspace(-3, -1, 40) + r}, steps=1000, pi_seconds=1.0,
+                           kernel_seconds=2.0, merge_seconds=1.0) for r in range(2)]
+    s = summarize_training(cfg, res, 4.0, 2, greedy=False, record={"out": "o", "db": None})
+    assert (s["runs"], s["episodes"], s["steps"], s["workers"]) == (2, 40, 2000, 2)
+    assert s["steps_per_second"] == 500.0 and s["steps_per_second_per_worker"] == 250.0
+    assert (s["share_episodes"], s["share_model_update"], s["share_policy_iteration"]) == (0.5, 0.25, 0.25)
+    keys = list(s)
+    assert keys[keys.index("share_policy_iteration") + 1:] == ["out", "db"]
+    assert s["final_lc30_mean"] == pytest.approx(np.mean([np.linspace(-3, -1, 40)[-30:].mean() + r for r in (0, 1)]))
+    assert greedy_window(cfg) == (20.0, 10.0)
+    assert greedy_window(load_preset("ico")) == (600.0, 300.0)

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import pytest
 
+from acrolearn.cli.rig import main
 from acrolearn.outputs import MANIFEST, read_manifest
 from acrolearn.rig import runtime as R
-from acrolearn.cli.rig import main
 
 SHORT = ["--set", "learn.set.run.episode_seconds=4.0", "--set", "learn.set.task.metric_after_s=2.0"]
 SRC = str(Path(__file__).resolve().parents[1] / "src")

@@ -45,6 +45,7 @@ class Database:
             self._new = True
             self._beside = [q for q in (self._wal(), self.path.with_name(self.path.name + ".tmp")) if not q.exists()]
             self._make_parents()
+        self._had_wal = self._wal().exists()  # a WAL replayed at open may leave blocks not yet in the file
         try:
             try:
                 self.con = duckdb.connect(str(self.path), read_only=read_only)
@@ -141,9 +142,9 @@ class Database:
 
     def _check_size(self):
         """A file shorter than the blocks DuckDB's header lists is truncated, even where the blocks
-        read first (the catalog) are still there.  Without a WAL only: replaying one may add blocks
-        that are not written yet."""
-        if self._wal().exists():
+        read first (the catalog) are still there.  Only for a file that had no WAL when it was
+        opened: replaying one (after a crash or a kill) may list blocks that are not written yet."""
+        if self._had_wal or self._wal().exists():
             return
         cur = self.con.execute("PRAGMA database_size")
         row = dict(zip([d[0] for d in cur.description], cur.fetchall()[0], strict=True))

@@ -404,7 +404,7 @@ class RunParams:
     substeps: int = integer(1, ge=1, le=MAX_SUBSTEPS)
     runs: int = integer(10, ge=1, le=MAX_RUNS, identity=False)  # run r has seed + r
     seed: int = integer(0, ge=0, le=SEED_MAX)
-    record_episodes: tuple[int, ...] = int_list((1, 100, -1), ge=-MAX_EPISODES, le=MAX_EPISODES,
+    record_episodes: tuple[int, ...] = int_list((1, 100, -1), ge=-MAX_EPISODES, le=MAX_EPISODES, nonzero=True,
                                                 note="(1-based; negative counts from the end)")
     record_every: int = integer(10, ge=1, le=MAX_STEPS_PER_EPISODE)
 
@@ -565,7 +565,7 @@ class Config:
 
 def parse_override(text: str) -> tuple[str, Any]:
     """Parse ``section.field=value``; the value is read as TOML, else as a bare string."""
-    if "=" not in text:
+    if "=" not in text or not text.split("=", 1)[0].strip():
         raise ConfigError(f"--set: expected section.field=value, got {text!r}")
     key, raw = text.split("=", 1)
     key = key.strip()

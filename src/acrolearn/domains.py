@@ -76,6 +76,7 @@ class Domain:
     min_len: int = 0
     max_len: int | None = None
     note: str = ""  # appended to the message, e.g. "(1: not in the state)"
+    exclude: tuple = ()  # values inside the bounds that are not allowed (e.g. 0 of a 1-based index)
 
     # ---- text -----------------------------------------------------------------
     def _bounds(self) -> str:
@@ -126,7 +127,7 @@ class Domain:
                 return False
             if self.hi is not None and (v > self.hi or (self.hi_open and v == self.hi)):
                 return False
-            return not self.choices or v in self.choices
+            return (not self.choices or v in self.choices) and v not in self.exclude
         if k == "bool":
             return isinstance(v, bool)
         if k == "str":
@@ -217,6 +218,7 @@ class Domain:
         elif k == "int":
             if self.choices:
                 out.append(("not a choice", max(self.choices) + 1))
+            out += [("excluded", x) for x in self.exclude]
             if self.lo is not None:
                 out.append(("below", int(math.ceil(self.lo)) - 1 + (1 if self.lo_open else 0)))
             if self.hi is not None:
@@ -297,7 +299,8 @@ def flag(default, *, since=None, identity=True):
 
 def int_list(default, *, ge=None, le=None, min_len=0, max_len=None, nonzero=False, note="", since=None,
              identity=True):
-    item = Domain("int", note="other than 0" if nonzero else "", **_bounds(ge, None, le, None))
+    item = Domain("int", note="other than 0" if nonzero else "", exclude=(0,) if nonzero else (),
+                  **_bounds(ge, None, le, None))
     return _field(default, Domain("ints", item=item, min_len=min_len, max_len=max_len, note=note), since=since,
                   identity=identity)
 

@@ -76,6 +76,17 @@ def _forbidden(path: Path) -> str | None:
     return None
 
 
+def _check_text(out, option: str):
+    """An empty path, or one that starts with a ``~`` the shell did not expand (it was quoted),
+    is refused: the second would make a folder named ``~`` here, a trap for a later ``rm -r ~``."""
+    text = str(out)
+    if not text.strip():
+        raise OutputError(f"{option}: must be a folder name, got an empty string")
+    if text.startswith("~"):
+        raise OutputError(f"{option}: {text!r} starts with '~', which the shell did not expand (it was quoted); "
+                          f"write the path out, e.g. $HOME/{text[1:].lstrip('/') or 'NAME'}")
+
+
 def read_manifest(folder: Path) -> dict | None:
     """The manifest of a folder acrolearn wrote, or None (no manifest, or not readable as one)."""
     p = Path(folder) / MANIFEST
@@ -114,6 +125,7 @@ def check_target(out: Path, *, option: str = "--out", overwrite: bool = False,
     ``protect``: files the command reads or writes (``--db``); ``out`` may not hold one.
     Raises :class:`OutputError` naming ``option`` and what is allowed.
     """
+    _check_text(out, option)
     out = Path(out)
     target = out.resolve()
     why = _forbidden(target)
@@ -276,6 +288,7 @@ def claim_folder(out: Path | str, command: str, settings: dict, option: str = "-
     a folder whose manifest names the same command and settings is resumed.  Anything
     else raises :class:`OutputError`.  Returns True when resuming.
     """
+    _check_text(out, option)
     out = Path(out)
     target = out.resolve()
     why = _forbidden(target)

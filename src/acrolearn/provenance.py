@@ -48,16 +48,35 @@ def build_info() -> tuple[str | None, str | None]:
 
 
 def _version() -> str:
-    built, _ = build_info()
-    if built:
+    """The version fixed at build time, where it belongs to the code that runs.
+
+    In a source checkout of acrolearn the build's ``_version.py`` may be older than the
+    checkout (an editable install is not rebuilt at every commit), or missing
+    (``PYTHONPATH=src``); the version is then derived from the checkout's git state by
+    setuptools-scm where it is installed, else ``0+unknown``.  It is never taken from the
+    metadata of another installed copy, so it cannot name another commit than
+    :func:`git_commit` records."""
+    built, built_commit = build_info()
+    top = source_checkout()
+    if top is None:
+        if built:
+            return built
+        try:
+            return metadata.version("acrolearn")
+        except metadata.PackageNotFoundError:  # pragma: no cover - a bare source tree, never installed
+            return "0+unknown"
+    try:
+        head = _git(["rev-parse", "HEAD"], top)
+    except (OSError, subprocess.SubprocessError):
+        head = None
+    if built and built_commit and head and built_commit.removesuffix("+dirty") == head:
         return built
     try:
-        return metadata.version("acrolearn")
-    except metadata.PackageNotFoundError:  # pragma: no cover - a bare source tree, never installed
+        from setuptools_scm import get_version
+
+        return get_version(root=str(top), fallback_version="0.1.dev0")
+    except Exception:  # setuptools-scm is a build dependency only: not installed here
         return "0+unknown"
-
-
-__version__ = _version()
 
 
 def _git(args: list[str], cwd: Path) -> str:
@@ -106,6 +125,9 @@ def git_commit() -> str:
             pass
     _, commit = build_info()
     return commit or "unknown"
+
+
+__version__ = _version()
 
 
 def provenance() -> dict[str, str]:

@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import sys
-from pathlib import Path
 
 from ..config import parse_override
 
@@ -116,7 +115,7 @@ def _check_out(out, *, overwrite: bool = False, option: str = "--out", protect=(
     from ..outputs import check_target
 
     if out is not None:
-        check_target(Path(out), option=option, overwrite=overwrite, protect=protect)
+        check_target(out, option=option, overwrite=overwrite, protect=protect)
 
 
 def _open_store(db):
@@ -143,6 +142,17 @@ def _overrides(items):
         k, v = parse_override(item)
         out[k] = v
     return out
+
+
+def resolve_config(preset: str, set_items, options: dict):
+    """The preset with ``--set`` applied, then the command's own options (``--episodes``, ...).
+
+    The ``--set`` values are checked as given, before an option of the same field replaces
+    them: ``--set run.episodes=1.5 --episodes 3`` is refused, not silently hidden."""
+    from ..config import load_preset
+
+    cfg = load_preset(preset, _overrides(set_items))
+    return cfg.with_overrides(options) if options else cfg
 
 
 def progress_bar():

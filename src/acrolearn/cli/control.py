@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import math
 
-from ..config import ConfigError, load_preset
+from ..config import ConfigError
 from .common import (
     STOPPED,
     _check_out,
@@ -20,6 +20,7 @@ from .common import (
     db_option,
     json_option,
     out_options,
+    resolve_config,
     set_option,
     workers_option,
 )
@@ -55,11 +56,10 @@ def cmd_simulate(args) -> int:
     from ..outputs import OutputError
 
     try:
-        ov = _overrides(args.set)
-        ov.update({"task.target": args.h_target, "task.target_unit": "alpha"})
+        ov = {"task.target": args.h_target, "task.target_unit": "alpha"}
         if args.actuator:
             ov["actuator.model"] = args.actuator
-        cfg = load_preset(args.preset, ov)
+        cfg = resolve_config(args.preset, args.set, ov)
         _check_target(cfg)
         if args.seconds <= 0:
             raise ConfigError(f"--seconds: must be > 0, got {args.seconds}")
@@ -128,16 +128,19 @@ def cmd_evaluate(args) -> int:
 
     if args.seconds <= 0 or args.runs < 1:
         return _err("--seconds: must be > 0; --runs: must be >= 1", 2)
+    if args.last_seconds is not None and args.last_seconds > args.seconds:
+        return _err(f"--last-seconds: must be <= --seconds ({args.seconds:g}), got {args.last_seconds:g}", 2)
+    last = min(300.0, args.seconds) if args.last_seconds is None else args.last_seconds  # default: the last 300 s
     try:
         pol = TabularPolicy.from_file(args.policy)
         cfg = pol.cfg
-        if args.set:
+        if args.set:  # a changed plant; the grid, actions and state encoder must stay the model's
             cfg = cfg.with_overrides(_overrides(args.set))
-            pol = TabularPolicy(pol.policy, cfg)
+            pol = TabularPolicy.from_file(args.policy, cfg)
         _check_steps(args.seconds, cfg)
     except ConfigError as e:
         return _err(str(e), 2)
-    rows = [evaluate(pol, cfg, args.seconds, np.random.default_rng(s), last_seconds=args.last_seconds)
+    rows = [evaluate(pol, cfg, args.seconds, np.random.default_rng(s), last_seconds=last)
             for s in range(args.runs)]
     out = {"policy": str(args.policy), "config": cfg.name, "actuator": cfg.actuator.model, "runs": args.runs,
            "seconds": args.seconds, "last_seconds": rows[0]["last_seconds"]}
@@ -168,6 +171,8 @@ def cmd_robustness(args) -> int:
                 raise ConfigError(f"--perturbation: unknown perturbation {p!r}; allowed: {', '.join(PERTURBATIONS)}")
         if args.seeds < 1 or args.seconds <= 0:
             raise ConfigError("--seeds: must be >= 1; --seconds: must be > 0")
+        if args.last_seconds is not None and args.last_seconds > args.seconds:
+            raise ConfigError(f"--last-seconds: must be <= --seconds ({args.seconds:g}), got {args.last_seconds:g}")
         ov = {}
         if args.train_episodes is not None:
             ov["run.episodes"] = args.train_episodes
@@ -184,7 +189,8 @@ def cmd_robustness(args) -> int:
             return code
         with _staged(args.out, "robustness", overwrite=args.overwrite, protect=protect, state=saved.state) as stage:
             res = run(ctrls, args.perturbation, seeds=args.seeds, seconds=args.seconds,
-                      last_seconds=min(args.last_seconds, args.seconds), workers=args.workers)
+                      last_seconds=min(300.0 if args.last_seconds is None else args.last_seconds, args.seconds),
+                      workers=args.workers)
             summary = {**provenance(), "seeds": args.seeds, "seconds": args.seconds,
                        "last_seconds": res["last_seconds"], "scores": res["scores"]}
             if store is not None:
@@ -227,7 +233,7 @@ def cmd_tune(args) -> int:
     from ..compare import tune
 
     try:
-        levels = _levels(args.levels) if args.levels else None
+        levels = _levels(args.levels) if args.levels is not None else None
         res = tune(args.controller, args.actuator, workers=args.workers, **({"levels": levels} if levels else {}))
     except ConfigError as e:
         return _err(str(e), 2)
@@ -266,8 +272,8 @@ def add_parser(sub) -> None:
                         parents=[set_option("evaluate on a changed plant"), json_option()])
     ev.add_argument("--policy", required=True, help="MODEL.npz of a training")
     ev.add_argument("--seconds", type=arg_type(SIM_SECONDS), default=1000.0)
-    ev.add_argument("--last-seconds", type=arg_type(WINDOW_SECONDS), default=300.0,
-                    help="the scored window at the end [s]")
+    ev.add_argument("--last-seconds", type=arg_type(WINDOW_SECONDS),
+                    help="the scored window at the end [s] (default: the last 300 s, or the whole run if shorter)")
     ev.add_argument("--runs", type=runs, default=3, help="start seeds 0..N-1 (theta from the start distribution)")
     ev.set_defaults(func=cmd_evaluate)
 
@@ -279,7 +285,8 @@ def add_parser(sub) -> None:
     rb.add_argument("--train-episodes", type=episodes, help="episodes when a learner is trained here")
     rb.add_argument("--seeds", type=runs, default=3)
     rb.add_argument("--seconds", type=arg_type(SIM_SECONDS), default=600.0)
-    rb.add_argument("--last-seconds", type=arg_type(WINDOW_SECONDS), default=300.0)
+    rb.add_argument("--last-seconds", type=arg_type(WINDOW_SECONDS),
+                    help="the scored window at the end [s] (default: the last 300 s, or the whole run if shorter)")
     rb.set_defaults(func=cmd_robustness)
 
     tu = sub.add_parser("tune", help="grid-search the gains of a classical controller (presets/controllers.toml)",

@@ -76,6 +76,13 @@ def cmd_check(args) -> int:
     return 0 if ok else 1
 
 
+def _prompt(dev, text: str):
+    """An instruction to the person at the rig (stderr): on the Pi, or on a terminal; a twin run
+    without a terminal (a script, a test) prints only its result or its one error line."""
+    if dev.twin is None or sys.stderr.isatty():
+        print(text, file=sys.stderr)
+
+
 @_guard
 def cmd_calibrate(args) -> int:
     from ..rig.calibration import c_exp_from_swing, model_c, record_free_swing
@@ -94,9 +101,9 @@ def cmd_calibrate(args) -> int:
             dev.twin.reset(th0)
             dev.twin.held = True  # a hand holds link 1 at the start angle during the still period
         else:
-            print(f"hold link 1 still at about {rs.calibration.start_deg:g} deg ...", file=sys.stderr)
+            _prompt(dev, f"hold link 1 still at about {rs.calibration.start_deg:g} deg ...")
         still = rt.bring_up()
-        print(f"release link 1 now (recording {seconds:g} s)", file=sys.stderr)
+        _prompt(dev, f"release link 1 now (recording {seconds:g} s)")
         if dev.twin is not None:
             dev.twin.held = False
         t, th, om, tth, tom = record_free_swing(rt, seconds)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import time
 
-from ..config import ConfigError, load_preset, parse_override
+from ..config import ConfigError
 from .common import (
     STOPPED,
     _check_out,
@@ -24,6 +24,7 @@ from .common import (
     out_options,
     progress_bar,
     quiet_option,
+    resolve_config,
     set_option,
     workers_option,
 )
@@ -31,9 +32,6 @@ from .common import (
 
 def build_config(args):
     overrides = {}
-    for item in args.set or []:
-        k, v = parse_override(item)
-        overrides[k] = v
     if args.actuator is not None:
         overrides["actuator.model"] = args.actuator
     if args.episodes is not None:
@@ -46,7 +44,7 @@ def build_config(args):
         overrides["run.runs"] = args.runs
     if getattr(args, "angle_step", None) is not None:
         overrides["actuator.angle_step_deg"] = args.angle_step
-    return load_preset(args.preset, overrides)
+    return resolve_config(args.preset, args.set, overrides)
 
 
 def cmd_train(args) -> int:
@@ -94,6 +92,8 @@ def cmd_train(args) -> int:
 
                 write_run_dir(stage, cfg, results, summary)
     except (*STOPPED, OutputError, StoreRuntimeError, OSError) as e:
+        if store is not None and not saved.items:
+            store.discard_if_new()  # "nothing written" stays true: no new database without its runs
         return _fault(e, saved)
     finally:
         if store is not None:

@@ -176,7 +176,12 @@ def run_dir_data(run_dir: Path) -> ConfigData:
     traj = {}
     tp = run_dir / "trajectories.parquet"
     if tp.is_file():
-        t = pq.read_table(tp).to_pydict()
+        try:
+            t = pq.read_table(tp).to_pydict()
+            if t.get("run") and not set(REC_FIELDS) <= set(t):
+                raise ValueError(f"{tp.name} lacks the columns {sorted(set(REC_FIELDS) - set(t))}")
+        except Exception as e:  # truncated, not Parquet, other columns: bad input, one line
+            raise ReportInputError(f"--run: cannot read {tp} ({str(e).splitlines()[0]})") from None
         if t.get("run"):
             cols = np.column_stack([np.asarray(t[k], dtype=float) for k in REC_FIELDS])
             run_a = np.asarray(t["run"])

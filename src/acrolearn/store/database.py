@@ -99,6 +99,15 @@ class Database:
         if self._new and not self._wrote:
             self._remove_new()
 
+    @shielded
+    def discard_if_new(self):
+        """Close, and remove the file if this Store created it: for a command that failed before
+        its first result (a full disk after the study was registered), so that no database
+        without results is left behind.  An existing file is never removed."""
+        self.close()
+        if self._new:
+            self._remove_new()
+
     def _remove_new(self):
         """Remove the file this Store created, its WAL and temp folder and the folders made for it."""
         if self._new:

@@ -1,0 +1,105 @@
+"""Cases a reviewer found by trying the CLI as a new user would (each broke the contract)."""
+
+import json
+import resource
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from acrolearn.cli import main
+
+SRC = str(Path(__file__).resolve().parents[1] / "src")
+TRAIN = ["train", "--episodes", "1", "--episode-seconds", "2", "--runs", "1", "--no-greedy", "--quiet",
+         "--workers", "1"]
+
+
+def one_line(capsys) -> str:
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def model(tmp_path_factory):
+    out = tmp_path_factory.mktemp("m") / "run"
+    assert main([*TRAIN, "--out", str(out)]) == 0
+    return out
+
+
+def test_a_bad_set_value_is_refused_even_where_an_option_sets_the_same_field(tmp_path, capsys):
+    assert main([*TRAIN, "--set", "run.episodes=1.5", "--out", str(tmp_path / "o")]) == 2
+    assert one_line(capsys).startswith("acrolearn: error: run.episodes: must be an integer")
+    assert not (tmp_path / "o").exists()
+    assert main(["simulate", "--controller", "pumping", "--seconds", "1", "--set", "task.target=inf"]) == 2
+    assert "task.target" in one_line(capsys)
+
+
+def test_an_empty_levels_list_is_refused(capsys):
+    assert main(["tune", "--controller", "smc", "--levels", ""]) == 2
+    assert one_line(capsys).startswith("acrolearn: error: --levels:")
+
+
+def test_the_scored_window_must_lie_inside_the_run(model, capsys):
+    pol = str(model / "models" / "run-000.npz")
+    assert main(["evaluate", "--policy", pol, "--seconds", "2", "--last-seconds", "3", "--runs", "1"]) == 2
+    assert "--last-seconds: must be <= --seconds (2), got 3" in one_line(capsys)
+    assert main(["robustness", "--seconds", "1", "--last-seconds", "5"]) == 2
+    assert "--last-seconds: must be <= --seconds (1), got 5" in one_line(capsys)
+
+
+def test_evaluate_refuses_a_changed_action_set_and_accepts_a_changed_plant(model, capsys):
+    pol = str(model / "models" / "run-000.npz")
+    assert main(["evaluate", "--policy", pol, "--seconds", "2", "--last-seconds", "1", "--runs", "1",
+                 "--set", "actuator.actions=a4,a5"]) == 2
+    assert "learned with actions = ['a1', 'a2'], but the config has ['a4', 'a5']" in one_line(capsys)
+    assert main(["evaluate", "--policy", pol, "--seconds", "2", "--last-seconds", "1", "--runs", "1",
+                 "--set", "plant.m2=3", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["runs"] == 1
+
+
+def test_report_run_refuses_a_truncated_trajectory_file(model, tmp_path, capsys):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(model, run)
+    tp = run / "trajectories.parquet"
+    tp.write_bytes(tp.read_bytes()[:3000])
+    assert main(["report", "--run", str(run), "--out", str(tmp_path / "rep")]) == 2
+    line = one_line(capsys)
+    assert line.startswith("acrolearn: error: --run: cannot read") and "trajectories.parquet" in line
+    assert not (tmp_path / "rep").exists()
+
+
+def _limit_file_size():
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (50 * 1024, 50 * 1024))
+
+
+def test_a_new_database_that_gets_no_run_is_not_left_behind(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "acrolearn", *TRAIN, "--out", "o", "--db", "new.duckdb"], cwd=tmp_path,
+                       env={"PYTHONPATH": SRC, "PATH": "/usr/bin:/bin"}, capture_output=True, text=True,
+                       preexec_fn=_limit_file_size, timeout=300)
+    assert r.returncode == 1, r.stderr
+    assert r.stderr.strip().endswith("nothing written") and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_rig_calibrate_on_the_twin_without_a_terminal_prints_only_its_error(tmp_path, capsys):
+    assert main(["rig", "calibrate", "--device", "twin", "--seconds", "2", "--out", str(tmp_path / "cal")]) == 1
+    assert one_line(capsys).startswith("acrolearn: error: calibration:")
+    assert not (tmp_path / "cal").exists()
+
+
+def test_a_source_checkout_records_a_version_of_its_own_commit():
+    from acrolearn import provenance as p
+
+    commit = p.git_commit()
+    if p.source_checkout() is None:
+        pytest.skip("an installed copy: its version and commit were fixed together at build time")
+    v = p.__version__
+    # either the version names this checkout's commit, or it says it does not know
+    assert v == "0+unknown" or f"+g{commit[:7]}" in v, (v, commit)

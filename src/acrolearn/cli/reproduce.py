@@ -157,7 +157,7 @@ def _robustness_step(args, parts):
     out = str(parts / "robustness")
     return ["robustness", "--db", args.db, "--out", out, *_flags(args)], argparse.Namespace(
         cmd="robustness", perturbation=None, paper_policy=None, physical_policy=None, train_episodes=None, seeds=3,
-        seconds=600.0, last_seconds=300.0, out=out, overwrite=args.overwrite, db=args.db, workers=args.workers,
+        seconds=600.0, last_seconds=None, out=out, overwrite=args.overwrite, db=args.db, workers=args.workers,
         json=False, func=cmd_robustness)
 
 

@@ -16,13 +16,12 @@ from __future__ import annotations
 
 import itertools
 import math
-import os
 import tomllib
-from concurrent.futures import ProcessPoolExecutor
 from importlib import resources
 
 import numpy as np
 
+from ._parallel import parallel_map, resolve_workers
 from .config import Config, ConfigError, load_preset
 from .controllers import EnergyPumping, SlidingMode, Switch, TabularPolicy, metrics, simulate
 
@@ -80,25 +79,6 @@ def _job(spec):
     return m, tr
 
 
-def _map(fn, specs, workers):
-    if workers <= 1 or len(specs) <= 1:
-        return [fn(s) for s in specs]
-    import multiprocessing as mp
-
-    ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
-        return list(ex.map(fn, specs, chunksize=max(1, len(specs) // (4 * workers))))
-
-
-def _workers(workers):
-    if workers:
-        return workers
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover
-        return os.cpu_count() or 1
-
-
 # ----------------------------------------------------------------------------- tuning
 def tune(kind: str, actuator: str, levels=LEVELS, seeds=TUNE_SEEDS, seconds: float = TUNE_SECONDS,
          grid: dict | None = None, workers: int | None = None, overrides: dict | None = None) -> dict:
@@ -116,7 +96,7 @@ def tune(kind: str, actuator: str, levels=LEVELS, seeds=TUNE_SEEDS, seconds: flo
             cfg = level_config(lev, actuator, overrides=overrides).to_toml()
             for s in seeds:
                 specs.append((kind, p, cfg, h0, s, seconds, seconds / 2, None))
-    res = _map(_job_metrics, specs, _workers(workers))
+    res = parallel_map(_job_metrics, specs, workers)
     per = len(levels) * len(seeds)
     table = []
     for i, p in enumerate(combos):
@@ -142,7 +122,7 @@ def train_policies(actuator: str, levels=LEVELS, runs: int = 3, overrides: dict 
     out = {}
     for lev in levels:
         cfg = level_config(lev, actuator, overrides={"run.runs": runs, **(overrides or {})})
-        res = train(cfg, workers=_workers(workers))
+        res = train(cfg, workers=resolve_workers(workers))
         out[lev] = [(r.model.policy.copy(), cfg, r.episodes["mean_reward"]) for r in res]
     return out
 
@@ -170,7 +150,7 @@ def run_comparison(actuator: str, policies: dict, gains: dict | None = None, lev
     for s in range(starts):
         specs.append(("smc", gains["smc"], cfg.to_toml(), h0, s, seconds, steady, None))
         keys.append(("smc-from-0.25", lev, h0, s))
-    res = _map(_job, specs, _workers(workers))
+    res = parallel_map(_job, specs, workers)
     rows = []
     trajs = {}
     for (name, lev, h0, s), (m, tr) in zip(keys, res, strict=True):

@@ -395,11 +395,10 @@ def _greedy_job(spec):
 def greedy_scores(cfg: Config, policies, seconds: float = 600.0, last_seconds: float = 300.0, seed: int = 0,
                   workers: int | None = None) -> list[dict]:
     """:func:`evaluate` of each learned policy (no exploration), on all cores."""
-    from .compare import _map, _workers
+    from ._parallel import parallel_map
 
     text = cfg.to_toml()
-    return _map(_greedy_job, [(np.asarray(p), text, seed, seconds, last_seconds) for p in policies],
-                _workers(workers))
+    return parallel_map(_greedy_job, [(np.asarray(p), text, seed, seconds, last_seconds) for p in policies], workers)
 
 
 def energy_after(cfg: Config, theta: float, theta_d: float) -> float:

@@ -19,6 +19,7 @@ import numpy as np
 
 from ._jit import njit
 from ._numerics import sincos
+from ._parallel import default_workers  # the one worker count (also imported from here)
 from .actuators import (
     AMAX,
     DT,
@@ -524,13 +525,6 @@ def _worker_run(cfg_toml: str, runs: list[int]) -> list[RunResult]:
             _QUEUE.put((r, ep))
 
     return train_batch(cfg, runs, progress=report)
-
-
-def default_workers() -> int:
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # pragma: no cover
-        return max(1, os.cpu_count() or 1)
 
 
 def batches(runs: list[int], workers: int, max_batch: int = 8) -> list[list[int]]:

@@ -102,7 +102,7 @@ def run(controllers: dict[str, tuple[str, object, Config]], perturbations=None, 
     nominal config it runs on).  Returns {"scores": label -> perturbation -> level name ->
     mean score, "std": ..., "rows": [...]}.
     """
-    from .compare import _map, _workers
+    from ._parallel import parallel_map
 
     perts = list(perturbations or PERTURBATIONS)
     for p in perts:
@@ -116,7 +116,7 @@ def run(controllers: dict[str, tuple[str, object, Config]], perturbations=None, 
                 for s in range(seeds):
                     specs.append((kind, params, text, p, lev, s, seconds, last_seconds))
                     keys.append((label, p, lev, s))
-    res = _map(_job, specs, _workers(workers))
+    res = parallel_map(_job, specs, workers)
     rows = [{"controller": k[0], "perturbation": k[1], "level": k[2], "level_name": level_name(k[1], k[2]),
              "seed": k[3], **r} for k, r in zip(keys, res, strict=True)]
     scores: dict = {}

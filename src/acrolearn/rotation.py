@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._parallel import resolve_workers
 from .config import load_preset
 from .controllers import TabularPolicy, simulate
 
@@ -20,7 +21,7 @@ def run_rotation(runs: int = 10, actuator: str = "paper", overrides: dict | None
     from .engine import train
 
     cfg = load_preset("rotation", {"run.runs": runs, "actuator.model": actuator, **(overrides or {})})
-    results = train(cfg, workers=workers)
+    results = train(cfg, workers=resolve_workers(workers))
     evals = []
     for r in results:
         ctrl = TabularPolicy(r.model.policy, cfg)

@@ -10,15 +10,14 @@ with the same database as an uninterrupted run.
 
 from __future__ import annotations
 
-import os
-import signal
 import time
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 
+from ._parallel import context, pool, resolve_workers, sigint_ignored, single_thread_blas
 from .config import Config, ConfigError, load_preset
-from .engine import default_workers, train_batch
+from .engine import train_batch
 from .store import Store, config_id
 
 BACKENDS = ("local", "ray")
@@ -133,24 +132,9 @@ def plan(store: Store, names: list[str], actuator: str, runs: int, overrides: di
 _QUEUE = None
 
 
-def _set_pdeathsig():  # pragma: no cover - Linux only, in the child
-    """Die with the parent: a SIGKILLed runner leaves no orphaned workers behind."""
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except Exception:
-        pass
-
-
-def _worker_init(queue, parent_pid=None):  # pragma: no cover - runs in the child
+def _worker_init(queue):  # pragma: no cover - runs in the child (after _parallel's: SIGINT ignored, dies with us)
     global _QUEUE
     _QUEUE = queue
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
-    _set_pdeathsig()
-    if parent_pid is not None and os.getppid() != parent_pid:  # the parent died before prctl
-        os._exit(1)
 
 
 def _run_task(cfg_toml: str, cid: str, runs: list[int]):
@@ -173,7 +157,7 @@ def execute(store: Store, p: Plan, backend: str = "local", workers: int | None =
     """
     if backend not in BACKENDS:
         raise ConfigError(f"--backend: must be one of {', '.join(BACKENDS)}; got {backend!r}")
-    workers = workers or default_workers()
+    workers = resolve_workers(workers)
     t0 = time.perf_counter()
     stats = {"runs_written": 0, "steps": 0, "write_seconds": 0.0, "kernel_seconds": 0.0,
              "merge_seconds": 0.0, "pi_seconds": 0.0}
@@ -210,41 +194,36 @@ def execute(store: Store, p: Plan, backend: str = "local", workers: int | None =
 
 
 def _execute_local(p: Plan, workers: int, commit, progress):
-    import multiprocessing as mp
+    """The tasks on a local pool, each run committed as its task finishes (costliest first)."""
     import queue as _q
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures import FIRST_COMPLETED, wait
 
-    for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(k, "1")
-    ctx = mp.get_context("spawn")
+    single_thread_blas()
+    ctx = context()
     q = ctx.Queue() if progress is not None else None
     labels = {t.config_id: t.label for t in p.tasks}
-    ex = ProcessPoolExecutor(max_workers=min(workers, len(p.tasks)), mp_context=ctx,
-                             initializer=_worker_init, initargs=(q, os.getpid()))
-    try:
-        pending = {ex.submit(_run_task, t.cfg.to_toml(), t.config_id, t.runs) for t in p.tasks}
-        while pending:
-            done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
-            if q is not None:
-                while True:
+    try:  # leaving, the workers are killed: one whose progress messages are not read could not exit
+        with pool(min(workers, len(p.tasks)), _worker_init, (q,), ctx, wait=False) as ex:
+            with sigint_ignored():
+                pending = {ex.submit(_run_task, t.cfg.to_toml(), t.config_id, t.runs) for t in p.tasks}
+            while pending:
+                done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+                if q is not None:
+                    while True:
+                        try:
+                            cid, r, ep = q.get_nowait()
+                        except (_q.Empty, OSError, EOFError):
+                            break
+                        progress("episode", config_id=cid, run=r, episode=ep)
+                for f in done:
                     try:
-                        cid, r, ep = q.get_nowait()
-                    except (_q.Empty, OSError, EOFError):
-                        break
-                    progress("episode", config_id=cid, run=r, episode=ep)
-            for f in done:
-                try:
-                    cid, results = f.result()
-                except Exception as e:
-                    if isinstance(e, (ConfigError,)):
-                        raise
-                    raise BackendError(f"worker failed: {type(e).__name__}: {e}") from None
-                commit(cid, results, labels.get(cid))
+                        cid, results = f.result()
+                    except Exception as e:
+                        if isinstance(e, (ConfigError,)):
+                            raise
+                        raise BackendError(f"worker failed: {type(e).__name__}: {e}") from None
+                    commit(cid, results, labels.get(cid))
     finally:
-        ex.shutdown(wait=False, cancel_futures=True)
-        for proc in list((getattr(ex, "_processes", None) or {}).values()):
-            if proc.is_alive():
-                proc.kill()
         if q is not None:
             q.close()
             q.cancel_join_thread()
@@ -317,7 +296,7 @@ def run_studies(store: Store, names: list[str], actuator: str = "paper", runs: i
                 overrides: dict | None = None, backend: str = "local", workers: int | None = None,
                 address: str | None = None, progress=None, max_batch: int = 5) -> tuple[Plan, dict]:
     """Plan and execute: the whole ``study run`` without the command line."""
-    workers = workers or default_workers()
+    workers = resolve_workers(workers)
     pl = plan(store, names, actuator, runs, overrides, max_batch=max_batch, workers=workers)
     stats = execute(store, pl, backend=backend, workers=workers, address=address, progress=progress)
     return pl, stats

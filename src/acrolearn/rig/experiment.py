@@ -17,13 +17,11 @@ noise seed ``twin.seed + r`` (run 0 is ``acrolearn rig learn --device twin --see
 
 from __future__ import annotations
 
-import contextlib
 import gzip
 import json
 import math
 import os
 import shutil
-import signal
 import sys
 import threading
 import time
@@ -270,11 +268,10 @@ _STOP = threading.Event()  # in a worker: the parent asked every run to stop (Ct
 
 
 def _worker_init(stop):
-    """A worker ignores SIGINT outside a run (a run's runtime catches it and SIGTERM: safe stop, the
-    run's exception goes back to the parent); Ctrl-C reaches the parent, which stops the runs in
-    flight through ``stop`` (a multiprocessing Event), watched here by a thread that sets
-    :data:`_STOP`, which the runtime checks at every tick."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    """In a worker (where :mod:`acrolearn._parallel` ignores SIGINT outside a run; a run's runtime
+    catches it and SIGTERM: safe stop, the run's exception goes back to the parent): Ctrl-C
+    reaches the parent, which stops the runs in flight through ``stop`` (a multiprocessing
+    Event), watched here by a thread that sets :data:`_STOP`, which the runtime checks at every tick."""
 
     def watch():
         stop.wait()
@@ -283,41 +280,19 @@ def _worker_init(stop):
     threading.Thread(target=watch, name="stop-watch", daemon=True).start()
 
 
-@contextlib.contextmanager
-def _sigint_ignored():
-    """SIGINT ignored while the pool spawns its workers (they inherit it through exec)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, old)
+def run_jobs(jobs: list[dict], workers: int | None = 1) -> list[dict]:
+    """Run the jobs (in this process when ``workers`` is 1, else in a spawn pool, one job at a time
+    per worker; ``None``: every core).  Ctrl-C or SIGTERM here: every run in flight stops safely,
+    then it propagates."""
+    from .._parallel import context, parallel_map, resolve_workers
 
-
-def run_jobs(jobs: list[dict], workers: int = 1) -> list[dict]:
-    """Run the jobs (in this process when ``workers`` is 1, else in a spawn pool)."""
+    workers = resolve_workers(workers)
     if workers <= 1 or len(jobs) <= 1:
         return [run_job(j) for j in jobs]
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    ctx = mp.get_context("spawn")
+    ctx = context()
     stop = ctx.Event()
-    ex = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx, initializer=_worker_init,
-                             initargs=(stop,))
-    try:
-        with _sigint_ignored():  # the workers start with SIGINT ignored: a Ctrl-C now leaves no traceback there
-            futs = [ex.submit(run_job, j) for j in jobs]
-        out = [f.result() for f in futs]
-    except BaseException as e:
-        if isinstance(e, KeyboardInterrupt):  # Ctrl-C or SIGTERM here: each run in flight stops safely now
-            stop.set()
-        ex.shutdown(wait=True, cancel_futures=True)
-        raise
-    ex.shutdown(wait=True)
-    return out
+    return parallel_map(run_job, jobs, workers, chunksize=1, initializer=_worker_init, initargs=(stop,), ctx=ctx,
+                        on_interrupt=stop.set)
 
 
 def collect(results: list[dict]) -> dict[str, dict]:

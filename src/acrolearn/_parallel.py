@@ -28,7 +28,8 @@ import signal
 import threading
 from collections.abc import Callable, Iterable
 
-__all__ = ["default_workers", "resolve_workers", "context", "pool", "parallel_map", "sigint_ignored", "single_thread_blas"]
+__all__ = ["default_workers", "resolve_workers", "context", "pool", "parallel_map", "sigint_ignored",
+           "single_thread_blas"]
 
 
 def default_workers() -> int:

@@ -102,12 +102,13 @@ class TabularPolicy(Controller):
 
     The state is the learner's (:mod:`acrolearn.encoder`): the (theta, theta_d) cell and,
     for the general learner, the elbow cell and the elbow's memory; a decision is held for
-    ``learner.hold_steps`` control steps, as in training.
+    ``learner.hold_steps`` control steps, as in training (:class:`acrolearn.agent.Agent`, greedy).
     """
 
     name = "learned"
 
     def __init__(self, policy: np.ndarray, cfg: Config):
+        from .agent import Agent
         from .encoder import encoder_array, n_states
 
         self.policy = np.asarray(policy, dtype=np.int64)
@@ -118,6 +119,7 @@ class TabularPolicy(Controller):
         self.codes = action_codes(cfg.actuator.actions)
         self.E = encoder_array(cfg)
         self.hold = cfg.learner.hold_steps
+        self.agent = Agent(self.policy, self.E, len(self.codes))
 
     @classmethod
     def from_file(cls, path, cfg: Config | None = None) -> TabularPolicy:
@@ -129,27 +131,25 @@ class TabularPolicy(Controller):
 
     def reset(self, plant: Plant):
         self.plant = plant
-        self.m = 0
-        self.a = None
-        self.left = 0
+        self.agent.reset()
         self.u_prev = plant.u
 
-    def command(self, obs: Observation) -> float:
-        from .encoder import encode, memory_after
+    @property
+    def a(self) -> int | None:
+        """The action index in flight (None before the first step)."""
+        return self.agent.a
 
-        if self.a is not None:
-            self.m = int(memory_after(self.m, self.a, obs.u - self.u_prev, self.E))
+    def command(self, obs: Observation) -> float:
+        ag = self.agent
+        if ag.a is not None:
+            ag.moved(obs.u - self.u_prev)
         self.u_prev = obs.u
-        if self.left <= 0:
-            g = int(state_index(obs.theta, obs.theta_d, self.plant.G))
-            self.a = int(self.policy[int(encode(g, obs.u, self.m, self.E))])
-            self.left = self.hold
-        self.left -= 1
-        return self.plant.setpoint_after(int(self.codes[self.a]))
+        s = ag.state(int(state_index(obs.theta, obs.theta_d, self.plant.G)), obs.u) if ag.due else None
+        return self.plant.setpoint_after(int(self.codes[ag.decide(s)]))
 
     def restarted(self):
         """After an in-episode restart the next step is a new decision."""
-        self.left = 0
+        self.agent.restarted()
 
 
 # ----------------------------------------------------------------------------- pumping

@@ -51,6 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from ..actuators import action_codes, actuator_array, apply_action
+from ..agent import Agent
 from ..config import Config, ConfigError
 from ..encoder import encode, encoder_array, memory_after, n_states
 from ..grid import TERMINAL, grid_array, solver_order, state_index
@@ -428,9 +429,7 @@ class RigRuntime:
         n = cfg.run.steps_per_episode
         dt = cfg.run.dt
         eps = le.epsilon_at(k - 1)
-        na = len(self.codes)
-        hold = le.hold_steps
-        zmax = le.explore_decisions
+        agent = Agent(model.policy, E, len(self.codes), eps)  # decide, hold, explore
         gamma = le.gamma
         penalty = float(self.T[PENALTY])
         after = int(round(cfg.task.metric_after_s / dt))
@@ -441,13 +440,9 @@ class RigRuntime:
         rewards = np.zeros(n)
         energies = np.zeros(n)
         ntr = 0
-        exits = decisions = explored = repeats = 0
+        exits = 0
         c = self.servo.setpoint if self.servo.setpoint is not None else self.servo.map.neutral
         g = int(state_index(self.est.theta, self.est.theta_d, self.G))
-        m = 0  # elbow memory (direction: 0 down / 1 up; last action)
-        rep = 0  # decisions an exploratory action still lasts
-        left = 0  # control steps left of the decision in flight
-        a = 0
         tr_s, tr_r, tr_d = 0, 0.0, 1.0
         self.episode_overruns = 0
         self.loop.reset_stats()
@@ -456,29 +451,10 @@ class RigRuntime:
         t_wall = time.perf_counter()
         for i in range(n):
             c0 = time.perf_counter()
-            s = int(encode(g, c, m, E))
-            decided = left <= 0
-            kind = None
-            if decided:
-                x = rng.random()
-                if rep > 0:  # an exploratory action that lasts several decisions
-                    rep -= 1
-                    explored += 1
-                    repeats += 1
-                    kind = "repeat"
-                elif x < eps:
-                    a = int(rng.integers(na))
-                    if zmax > 1:  # its duration: 0 ... zmax-1 repeats
-                        rep = int(rng.integers(zmax))
-                    explored += 1
-                    kind = "explore"
-                else:
-                    a = int(model.policy[s])
-                    kind = "greedy"
-                decisions += 1
+            s = agent.state(g, c)
+            if agent.due:
                 tr_s, tr_r, tr_d = s, 0.0, 1.0
-                left = hold
-            left -= 1
+            a = agent.decide(s, rng)
             c_old = c
             c = float(apply_action(int(self.codes[a]), c, self.A))
             c = self.servo.set_angle(c)
@@ -496,13 +472,12 @@ class RigRuntime:
                 exits += 1
             tr_r += tr_d * r
             tr_d *= gamma
-            m = int(memory_after(m, a, c - c_old, E))
-            s2 = int(encode(g2, c, m, E))
-            ends = left <= 0 or g2 == self.terminal or i == n - 1
-            if ends:
+            agent.moved(c - c_old)
+            s2 = agent.state(g2, c)
+            if agent.due or g2 == self.terminal or i == n - 1:  # the decision's transition ends
                 log_s[ntr], log_a[ntr], log_s2[ntr], log_r[ntr] = tr_s, a, s2, tr_r
                 ntr += 1
-                left = 0
+                agent.restarted()
             self.compute_decision.append(spent + time.perf_counter() - c0)
             rewards[i] = r
             energies[i] = e
@@ -511,7 +486,7 @@ class RigRuntime:
                    "power_w": _r(self.twin.power_since(), 6) if self.twin is not None else None,
                    "late_ms": _r(late_max * 1e3, 3), "overruns": self.loop.overruns}
             if self.general:
-                rec.update(g=g, m=m, decision=kind)
+                rec.update(g=g, m=agent.m, decision=agent.kind)
             if self.twin is not None:
                 tr = self.twin.truth()
                 rec["true_theta"] = _r(tr["theta"] % (2 * math.pi))
@@ -537,7 +512,8 @@ class RigRuntime:
                 "hold_reward": float(hold_r.mean()) if hold_r.size else None,
                 "mean_energy": float(energies.mean()),
                 "hold_energy": float(energies[after:].mean()) if n > after else None,
-                "grid_exits": exits, "explored": explored, "decisions": decisions, "explore_repeats": repeats,
+                "grid_exits": exits, "explored": agent.explored, "decisions": agent.decisions,
+                "explore_repeats": agent.repeats,
                 "epsilon": eps, "overruns": self.episode_overruns,
                 "wall_s": time.perf_counter() - t_wall, **self.loop.jitter()}
 

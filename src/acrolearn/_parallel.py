@@ -92,11 +92,14 @@ def sigint_ignored():
 
 
 def _kill(ex):
-    """Cancel what has not started and kill the workers now."""
+    """Cancel what has not started and kill the workers now (not after the work in flight)."""
+    procs = list((getattr(ex, "_processes", None) or {}).values())  # shutdown() forgets them
     ex.shutdown(wait=False, cancel_futures=True)
-    for proc in list((getattr(ex, "_processes", None) or {}).values()):
+    for proc in procs:
         if proc.is_alive():
             proc.kill()
+    for proc in procs:
+        proc.join(5)
 
 
 @contextlib.contextmanager

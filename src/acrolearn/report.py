@@ -13,7 +13,6 @@ from __future__ import annotations
 import datetime as _dt
 import html
 import json
-import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -143,23 +142,16 @@ class _Figures:
 
     def flush(self, workers: int | None = None):
         """Write every queued figure (PNG + SVG), on several processes when there are many."""
+        from ._parallel import parallel_map, resolve_workers
+
         jobs, self.items = self.items, []
-        if workers is None:
-            try:
-                workers = len(os.sched_getaffinity(0))
-            except AttributeError:  # pragma: no cover
-                workers = os.cpu_count() or 1
-        if workers <= 1 or len(jobs) < 8:
+        if resolve_workers(workers) <= 1 or len(jobs) < 8:
             for job in jobs:
                 _save_job(job)
             return
-        import multiprocessing as mp
         import pickle
-        from concurrent.futures import ProcessPoolExecutor
 
-        blobs = [pickle.dumps(j) for j in jobs]
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
-            list(ex.map(_save_blob, blobs))
+        parallel_map(_save_blob, [pickle.dumps(j) for j in jobs], workers, chunksize=1)
 
     @staticmethod
     def _html(stem: str, caption: str) -> str:

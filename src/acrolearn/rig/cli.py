@@ -573,6 +573,7 @@ def _start_stage(stage: Path, text: str):
 def _run_experiment(args, study, names, the_plan, out, stage, store, t0) -> int:
     import time
 
+    from .._parallel import resolve_workers
     from .devices import DEVICE_ERRORS
     from .experiment import collect, db_rows, episodes_csv, experiment_config, jobs_for, run_jobs, summarize
     from .runtime import RigInterrupted, RigStop
@@ -585,7 +586,7 @@ def _run_experiment(args, study, names, the_plan, out, stage, store, t0) -> int:
     except OSError as e:
         return _err(f"--out: cannot write {stage} ({e.strerror or e})", 1)
     jobs = jobs_for(study, the_plan, stage)
-    workers = args.workers or os.cpu_count() or 1
+    workers = resolve_workers(args.workers)
     print(f"reproduce experiment: {', '.join(names)}; {the_plan['runs']} run(s) each, {len(jobs)} runs on the twin "
           f"(simulated clock), {min(workers, len(jobs))} worker(s); staging in {stage}", file=sys.stderr)
     kept = f"finished runs are kept in {stage}; run the same command to resume"

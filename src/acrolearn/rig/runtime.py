@@ -418,7 +418,8 @@ class RigRuntime:
         end it early.  Exploration: with probability ``learner.epsilon_at(k - 1)`` (episode
         k = 1 is the engine's episode 0) a decision is random (one uniform per decision, then
         the action uniformly among the actions), and with ``explore_decisions`` Z > 1 that
-        action is kept for 1 ... Z decisions (one more draw).  For the paper's learner (one
+        action is kept for 1 ... Z decisions (one more draw); the decisions are those of
+        :class:`acrolearn.agent.Agent`, as in the simulation's controller.  For the paper's learner (one
         elbow cell, no memory, k = 1, constant epsilon, Z = 1) the state is the grid cell and
         the random stream, the log and the model are those of the runtime before the general
         learner existed.

@@ -92,14 +92,24 @@ def sigint_ignored():
 
 
 def _kill(ex):
-    """Cancel what has not started and kill the workers now (not after the work in flight)."""
+    """Cancel what has not started and kill the workers now (not after the work in flight).
+
+    A worker killed while it sends a result leaves half a message in the result pipe, which
+    the pool's manager thread would wait to read for ever (and the interpreter waits for that
+    thread at exit): this process's end of the pipe is closed after the kill, so the read
+    ends (end of file) and the thread exits."""
     procs = list((getattr(ex, "_processes", None) or {}).values())  # shutdown() forgets them
+    results = getattr(ex, "_result_queue", None)
     ex.shutdown(wait=False, cancel_futures=True)
     for proc in procs:
         if proc.is_alive():
             proc.kill()
     for proc in procs:
         proc.join(5)
+    writer = getattr(results, "_writer", None)
+    if writer is not None:
+        with contextlib.suppress(OSError):
+            writer.close()
 
 
 @contextlib.contextmanager

@@ -20,6 +20,7 @@ import numpy as np
 
 from ._jit import njit
 from ._numerics import sincos
+from ._parallel import default_workers  # the one worker count (also imported from here)
 from .actuators import (
     AMAX,
     DT,
@@ -527,13 +528,6 @@ def _worker_run(cfg_toml: str, runs: list[int]) -> list[RunResult]:
     return train_batch(cfg, runs, progress=report)
 
 
-def default_workers() -> int:
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # pragma: no cover
-        return max(1, os.cpu_count() or 1)
-
-
 def batches(runs: list[int], workers: int, max_batch: int = 8) -> list[list[int]]:
     """Split runs into at least ``workers`` batches of at most ``max_batch`` runs."""
     n = max(workers, -(-len(runs) // max_batch))
@@ -558,31 +552,21 @@ def train(cfg: Config, runs: list[int] | None = None, workers: int | None = None
             for res in train_batch(cfg, g, progress=progress):
                 results[res.run] = res
         return [results[r] for r in runs]
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    from ._signals import sigint_ignored, stop_children
+    from ._parallel import context, pool, sigint_ignored
 
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     os.environ.setdefault("MKL_NUM_THREADS", "1")
-    ctx = mp.get_context("spawn")
-    with sigint_ignored():  # the manager and the workers start with Ctrl-C ignored: it reaches this process
-        manager = ctx.Manager() if progress is not None else None
+    with sigint_ignored():  # the manager and the workers start with Ctrl-C deferred: it reaches this process
+        manager = context().Manager() if progress is not None else None
     q = manager.Queue() if manager is not None else None
     text = cfg.to_toml()
     results: dict[int, RunResult] = {}
     try:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
-                                 initargs=(q,)) as ex:
-            try:
-                with sigint_ignored():
-                    pending = {ex.submit(_worker_run, text, g) for g in groups}
-                _wait_all(pending, results, q, progress)
-            except BaseException:  # Ctrl-C, SIGTERM: stop the workers now rather than wait for their batch
-                ex.shutdown(wait=False, cancel_futures=True)
-                stop_children()
-                raise
+        with pool(workers, _worker_init, (q,)) as ex:  # an interrupt kills the workers at once
+            with sigint_ignored():
+                pending = {ex.submit(_worker_run, text, g) for g in groups}
+            _wait_all(pending, results, q, progress)
     finally:
         if manager is not None:
             with contextlib.suppress(Exception):

@@ -156,7 +156,9 @@ def _run_experiment(args, study, names, the_plan, out, stage, store, t0) -> int:
     except OSError as e:
         return _err(f"--out: cannot write {stage} ({e.strerror or e})", 1)
     jobs = jobs_for(study, the_plan, stage)
-    workers = args.workers or os.cpu_count() or 1
+    from .._parallel import resolve_workers
+
+    workers = resolve_workers(args.workers)
     print(f"reproduce experiment: {', '.join(names)}; {the_plan['runs']} run(s) each, {len(jobs)} runs on the twin "
           f"(simulated clock), {min(workers, len(jobs))} worker(s); staging in {stage}", file=sys.stderr)
     kept = f"finished runs are kept in {stage}; run the same command to resume"

@@ -7,7 +7,6 @@ turn it into HTML (``macros.html.j2``).
 
 from __future__ import annotations
 
-import os
 import re
 from pathlib import Path
 from typing import NamedTuple
@@ -54,23 +53,16 @@ class Figures:
 
     def flush(self, workers: int | None = None):
         """Write every queued figure (PNG + SVG), on several processes when there are many."""
+        from .._parallel import parallel_map, resolve_workers
+
         jobs, self.items = self.items, []
-        if workers is None:
-            try:
-                workers = len(os.sched_getaffinity(0))
-            except AttributeError:  # pragma: no cover
-                workers = os.cpu_count() or 1
-        if workers <= 1 or len(jobs) < 8:
+        if resolve_workers(workers) <= 1 or len(jobs) < 8:
             for job in jobs:
                 _save_job(job)
             return
-        import multiprocessing as mp
         import pickle
-        from concurrent.futures import ProcessPoolExecutor
 
-        blobs = [pickle.dumps(j) for j in jobs]
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
-            list(ex.map(_save_blob, blobs))
+        parallel_map(_save_blob, [pickle.dumps(j) for j in jobs], workers, chunksize=1)
 
 
 def _save_job(job):

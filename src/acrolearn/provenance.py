@@ -52,8 +52,8 @@ def _version() -> str:
 
     In a source checkout of acrolearn the build's ``_version.py`` may be older than the
     checkout (an editable install is not rebuilt at every commit), or missing
-    (``PYTHONPATH=src``); the version is then derived from the checkout's git state by
-    setuptools-scm where it is installed, else ``0+unknown``.  It is never taken from the
+    (``PYTHONPATH=src``); the version is then derived from the checkout's git state as
+    setuptools-scm would (``0.1.devN+gHASH`` while there is no tag), else ``0+unknown``.  It is never taken from the
     metadata of another installed copy, so it cannot name another commit than
     :func:`git_commit` records."""
     built, built_commit = build_info()
@@ -71,11 +71,10 @@ def _version() -> str:
         head = None
     if built and built_commit and head and built_commit.removesuffix("+dirty") == head:
         return built
-    try:
-        from setuptools_scm import get_version
-
-        return get_version(root=str(top), fallback_version="0.1.dev0")
-    except Exception:  # setuptools-scm is a build dependency only: not installed here
+    try:  # setuptools-scm's scheme for a tree without tags, from git alone (no import at run time)
+        count = _git(["rev-list", "--count", "HEAD"], top)
+        return f"0.1.dev{int(count)}+g{head[:9]}" if head else "0+unknown"
+    except (OSError, ValueError, subprocess.SubprocessError):
         return "0+unknown"
 
 

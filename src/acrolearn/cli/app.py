@@ -54,8 +54,13 @@ def _unraisable(hook):
             t = threading.Timer(0.05, os.kill, (os.getpid(), signal.SIGTERM))
             t.daemon = True
             t.start()
+            on_unraisable.terminated = True
+            return
+        if on_unraisable.terminated:  # the fallout of that interrupt (a half-built object's __del__)
             return
         hook(u)
+
+    on_unraisable.terminated = False
 
     return on_unraisable
 
@@ -105,4 +110,8 @@ def entry() -> None:
     into a traceback (the work is done and saved by then)."""
     rc = main()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if rc in (130, 143):
+        # interrupted mid-way (numba compiling, say): objects left half-built by the interrupt may
+        # complain from their __del__ as the interpreter exits; the one line said all there is
+        sys.unraisablehook = lambda unraisable: None
     sys.exit(rc)

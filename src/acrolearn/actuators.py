@@ -1,6 +1,6 @@
 """Elbow actuator models: how a commanded setpoint becomes u(t), u_d(t), u_dd(t).
 
-Actions (SPEC-NOTES item 4) move the servo *setpoint* c:
+Actions (docs/paper-notes.md, item 4) move the servo *setpoint* c:
 a1 c -= step, a2 c += step (both clipped to [u_min, u_max]), a3 keeps c, a4 c = u_min,
 a5 c = u_max.  The elbow then moves toward c:
 

@@ -17,7 +17,7 @@ def moving_average(lc: np.ndarray, window: int = 30) -> np.ndarray:
 
 
 def final_lc30(lc: np.ndarray, window: int = 30) -> float:
-    """Mean LC over the last ``window`` episodes of a run (SPEC-NOTES)."""
+    """Mean LC over the last ``window`` episodes of a run (docs/paper-notes.md)."""
     lc = np.asarray(lc, dtype=float)
     return float(lc[-window:].mean())
 

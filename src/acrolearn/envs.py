@@ -8,7 +8,7 @@ alone imports neither Gymnasium nor this module:
 ``acrolearn/AcrobotEnergy-v0``  (:class:`AcrobotEnergyEnv`, default preset ``ico``)
     hold link 1's energy h = theta_d^2/2 + 2 alpha sin^2(theta/2) at H_d = 1.3 alpha.
 ``acrolearn/AcrobotRotation-v0``  (:class:`AcrobotRotationEnv`, :func:`rotation_config`)
-    spin link 1 at |theta_d| = 3 sqrt(alpha) = 4.70 rad/s (SPEC-NOTES item 3).
+    spin link 1 at |theta_d| = 3 sqrt(alpha) = 4.70 rad/s (docs/paper-notes.md, item 3).
 
 Both step :class:`acrolearn.closedloop.Plant`, i.e. the same compiled plant, actuator and
 reward functions as the training engine; an environment step *is* ``Plant.step`` toward
@@ -74,7 +74,7 @@ __all__ = [
 ENERGY_ID = "acrolearn/AcrobotEnergy-v0"
 ROTATION_ID = "acrolearn/AcrobotRotation-v0"
 
-#: The rotation task of SPEC-NOTES item 3 and "Measured starting points", as overrides of ``ico``.
+#: The rotation task of docs/paper-notes.md, item 3 and "Measured starting points", as overrides of ``ico``.
 ROTATION_OVERRIDES: dict[str, Any] = {
     "name": "rotation",
     "description": "Rotation control: 18 x 20 deg, 40 x 0.5 rad/s (721 states), 50 x 200 s, "

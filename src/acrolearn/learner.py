@@ -5,7 +5,7 @@ counts N(s, a, s') and reward sums are updated from the log, giving
 P(s'|s, a) = N(s, a, s') / N(s, a) and R(s, a) = sum r / N(s, a), and policy iteration
 (warm-started from the previous episode's values and policy) computes the greedy policy
 for the next episode.  Rewards are <= 0 and the learner maximises the expected
-discounted return (SPEC-NOTES item 2); a pair (s, a) never tried has q = 0, which makes
+discounted return (docs/paper-notes.md, item 2); a pair (s, a) never tried has q = 0, which makes
 untried actions optimistic.
 
 The model is stored sparsely as a fixed-width successor list per (s, a) row (``succ``,

@@ -19,7 +19,7 @@ Figures (paper, Sections SIMULATION and STUDY AND IMPROVEMENT OF RL CONTROLLER):
   el1-el4, action sets, masses)
 
 Energies are the per-unit-inertia h = H/J1 = theta_d^2/2 + 2 alpha sin^2(theta/2)
-[rad^2/s^2] (SPEC-NOTES "Energy: which H"); rewards are -(h - H_d)^2 per step.
+[rad^2/s^2] (docs/paper-notes.md, "Energy: which H"); rewards are -(h - H_d)^2 per step.
 """
 
 from __future__ import annotations

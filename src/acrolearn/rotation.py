@@ -1,4 +1,4 @@
-"""Rotation control in simulation (Section "Rotation Control", SPEC-NOTES item 3).
+"""Rotation control in simulation (Section "Rotation Control", docs/paper-notes.md, item 3).
 
 ``acrolearn reproduce rotation`` trains the paper's learner on the ``rotation`` preset
 (reward -(theta_d,target - |theta_d|)^2 after the first 20 s of each episode) and

@@ -104,21 +104,30 @@ def sigint_ignored():
         old_handler(signal.SIGINT, None)  # the default handler raises KeyboardInterrupt
 
 
-def _kill(ex):
+def _kill(ex, before=()):
     """Cancel what has not started and kill the workers now (not after the work in flight).
 
     A worker killed while it sends a result leaves half a message in the result pipe, which
     the pool's manager thread would wait to read for ever (and the interpreter waits for that
     thread at exit): this process's end of the pipe is closed after the kill, so the read
     ends (end of file) and the thread exits."""
+    import multiprocessing
+
     procs = list((getattr(ex, "_processes", None) or {}).values())  # shutdown() forgets them
+    # and every child started since the pool was made: a worker the executor's table no longer
+    # lists (seen under load) must not outlive the interrupt either
+    procs += [p for p in multiprocessing.active_children() if p not in before and p not in procs]
     results = getattr(ex, "_result_queue", None)
     ex.shutdown(wait=False, cancel_futures=True)
     for proc in procs:
         if proc.is_alive():
             proc.kill()
-    for proc in procs:
-        proc.join(5)
+    import time
+
+    deadline = time.monotonic() + 5
+    for proc in procs:  # reap each one: join() can return early once the pool closed its sentinel
+        while proc.exitcode is None and time.monotonic() < deadline:
+            time.sleep(0.005)
     writer = getattr(results, "_writer", None)
     if writer is not None:
         with contextlib.suppress(OSError):
@@ -135,15 +144,17 @@ def pool(workers: int, initializer: Callable | None = None, initargs: tuple = ()
     whose queue the parent no longer reads could not exit).  On an exception it kills them, or,
     with ``on_interrupt``, calls it (on a KeyboardInterrupt) and waits for the work in flight.
     """
+    import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
+    before = set(multiprocessing.active_children())
     ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx or context(), initializer=_worker_init,
                              initargs=(os.getpid(), initializer, tuple(initargs)))
     try:
         yield ex
     except BaseException as e:
         if on_interrupt is None:
-            _kill(ex)
+            _kill(ex, before)
         else:
             if isinstance(e, KeyboardInterrupt):
                 on_interrupt()
@@ -152,7 +163,7 @@ def pool(workers: int, initializer: Callable | None = None, initargs: tuple = ()
     if wait:
         ex.shutdown(wait=True)
     else:
-        _kill(ex)
+        _kill(ex, before)
 
 
 def parallel_map(fn: Callable, items: Iterable, workers: int | None, chunksize: int | None = None,

@@ -87,6 +87,18 @@ def _check_text(out, option: str):
                           f"write the path out, e.g. $HOME/{text[1:].lstrip('/') or 'NAME'}")
 
 
+def _usable(out, option: str) -> tuple[Path, Path]:
+    """``(out, resolved)`` of a path that may hold an output at all (not empty, not a quoted
+    ``~``, not ``.``, a parent of it, the home folder or the root)."""
+    _check_text(out, option)
+    out = Path(out)
+    target = out.resolve()
+    why = _forbidden(target)
+    if why:
+        raise OutputError(f"{option}: {out} {why}; choose a new folder, e.g. {option} runs/NAME")
+    return out, target
+
+
 def read_manifest(folder: Path) -> dict | None:
     """The manifest of a folder acrolearn wrote, or None (no manifest, or not readable as one)."""
     p = Path(folder) / MANIFEST
@@ -125,12 +137,7 @@ def check_target(out: Path, *, option: str = "--out", overwrite: bool = False,
     ``protect``: files the command reads or writes (``--db``); ``out`` may not hold one.
     Raises :class:`OutputError` naming ``option`` and what is allowed.
     """
-    _check_text(out, option)
-    out = Path(out)
-    target = out.resolve()
-    why = _forbidden(target)
-    if why:
-        raise OutputError(f"{option}: {out} {why}; choose a new folder, e.g. {option} runs/NAME")
+    out, target = _usable(out, option)
     for p in protect:
         if p is None:
             continue
@@ -232,10 +239,8 @@ def staged_output(out: Path | str, command: str, *, overwrite: bool = False, opt
         raise OutputError(f"{option}: cannot write to {target.parent} ({e.strerror or e})") from None
     try:
         yield stage
-        write_manifest(stage, command, config_toml, extra)
-        _set_permissions(stage)
-        check_target(out, option=option, overwrite=overwrite, protect=protect)  # unchanged meanwhile?
-        _move_into_place(stage, target)
+        commit_stage(stage, out, command, overwrite=overwrite, option=option, protect=protect,
+                     config_toml=config_toml, extra=extra)
         if state is not None:
             state["written"] = True
     except BaseException:
@@ -277,7 +282,7 @@ def commit_stage(stage: Path | str, out: Path | str, command: str, *, overwrite:
     stage = Path(stage)
     write_manifest(stage, command, config_toml, extra)
     _set_permissions(stage)
-    check_target(out, option=option, overwrite=overwrite, protect=protect)
+    check_target(out, option=option, overwrite=overwrite, protect=protect)  # unchanged meanwhile?
     _move_into_place(stage, Path(out).resolve())
 
 
@@ -288,12 +293,7 @@ def claim_folder(out: Path | str, command: str, settings: dict, option: str = "-
     a folder whose manifest names the same command and settings is resumed.  Anything
     else raises :class:`OutputError`.  Returns True when resuming.
     """
-    _check_text(out, option)
-    out = Path(out)
-    target = out.resolve()
-    why = _forbidden(target)
-    if why:
-        raise OutputError(f"{option}: {out} {why}; choose a new folder")
+    out, target = _usable(out, option)
     if out.exists() and not out.is_dir():
         raise OutputError(f"{option}: {out} exists and is not a folder; choose a new folder")
     if out.exists() and any(out.iterdir()):

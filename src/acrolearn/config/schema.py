@@ -28,6 +28,7 @@ from acrolearn.config.domains import (
     validate,
 )
 from acrolearn.config.errors import ConfigError, fail
+from acrolearn.config.learner import LearnerParams
 from acrolearn.config.overrides import apply_overrides
 from acrolearn.config.plants import PLANT_KINDS, PlantParams, SimPlant
 
@@ -57,7 +58,6 @@ MAX_EPISODES = Limit(1_000_000, "MAX_EPISODES")
 MAX_RUNS = Limit(10_000, "MAX_RUNS")
 MAX_SUBSTEPS = Limit(1_000, "MAX_SUBSTEPS")
 MAX_STEPS_PER_EPISODE = Limit(10_000_000, "MAX_STEPS_PER_EPISODE")
-MAX_POLICY_ITERATIONS = Limit(1_000_000, "MAX_POLICY_ITERATIONS")
 MAX_STATES = Limit(2_000_000, "MAX_STATES")
 MAX_MODEL_BYTES = Limit(2 * 1024**3, "MAX_MODEL_BYTES")
 
@@ -197,68 +197,6 @@ class TaskParams:
             fail("task.target_unit", "an energy target is 'alpha' or 'abs'")
         if self.kind == "rotation" and self.target_unit == "alpha":
             fail("task.target_unit", "a rotation target is 'sqrt_alpha' or 'abs'")
-
-
-# --------------------------------------------------------------------------- learner
-@dataclass(frozen=True)
-class LearnerParams:
-    """The paper's model-based tabular learner.
-
-    gamma: discount per decision (0 < gamma < 1); epsilon: exploration probability in
-    [0, 1]; evaluation: ``exact`` (sparse LU solve of the Bellman equation of the current
-    policy) or ``iterative`` (Gauss-Seidel sweeps until max |delta v| < tol, warm-started,
-    the paper's literal description); max_policy_iterations bounds the improvement loop
-    after each episode; successor_slots is the initial width of the sparse successor list
-    (it grows when a state-action pair sees more successors).
-
-    The general learner ("Beyond the paper"; all off by default, which is the paper's
-    learner): elbow_cells N >= 1 adds the elbow angle u in N equal cells of
-    [u_min, u_max] to the state (1: not in the state); elbow_memory adds the sign of the
-    last elbow motion (``direction``) or the last action (``last_action``) to the state
-    (``none``: neither); hold_steps k >= 1 holds each decision for k control steps (one
-    transition = k steps, its reward the discounted sum of theirs, discounted by gamma^k
-    to the next decision); epsilon_decay >= 0 makes the exploration probability
-    epsilon / (1 + epsilon_decay * episode) (0: constant, the paper's);
-    explore_decisions Z >= 1 repeats an exploratory action for 1 ... Z decisions, uniformly
-    (temporally extended epsilon-greedy, Dabney, Ostrovski and Barreto, ICLR 2021; 1: one
-    decision, the paper's).  The duration comes from the same uniform draw that chose the
-    action, so the random stream is the same with and without it.  stall_seconds T > 0 adds a
-    stall bit to the memory: on while the task energy E has stayed below stall_energy * E_d
-    (rotation: of theta_d,target^2 / 2) for the last T seconds, which tells an energy-neutral
-    dither near rest from a passage through the same cells (0: off).
-    """
-
-    gamma: float = real(0.999, gt=0, lt=1)
-    epsilon: float = real(0.1, ge=0, le=1)
-    evaluation: str = choice("exact", ("exact", "iterative"))
-    tol: float = real(1e-3, gt=0)
-    max_policy_iterations: int = integer(100, ge=1, le=MAX_POLICY_ITERATIONS)
-    successor_slots: int = integer(8, ge=1, le=4096)
-    # the general learner's options came after the first stored results (0.1.dev): since= leaves
-    # them out of the config identity at their defaults, the paper's learner (acrolearn.config.identity)
-    elbow_cells: int = integer(1, ge=1, le=360, note="(1: elbow angle not in the state)", since="0.1")
-    elbow_memory: str = choice("none", ("none", "direction", "last_action"), since="0.1")
-    hold_steps: int = integer(1, ge=1, le=1000, since="0.1")
-    epsilon_decay: float = real(0.0, ge=0, since="0.1")
-    explore_decisions: int = integer(1, ge=1, le=10_000, note="(1: the paper's one-decision exploration)",
-                                     since="0.1")
-    # never stuck at rest (docs/general-learner.md): a stall bit in the state, on while the task
-    # energy has stayed below stall_energy * E_d for the last stall_seconds (0: off, the paper's state)
-    stall_seconds: float = real(0.0, ge=0, le=100, note="(0: off)", since="0.2")
-    stall_energy: float = real(0.1, gt=0, le=1, note="(a fraction of E_d)", since="0.2")
-
-    def __post_init__(self):
-        validate(self, "learner")
-
-    @property
-    def is_paper_learner(self) -> bool:
-        """True when none of the general learner's options is on."""
-        return (self.elbow_cells == 1 and self.elbow_memory == "none" and self.hold_steps == 1
-                and self.epsilon_decay == 0.0 and self.explore_decisions == 1 and self.stall_seconds == 0.0)
-
-    def epsilon_at(self, episode: int) -> float:
-        """Exploration probability in episode ``episode`` (0-based)."""
-        return self.epsilon / (1.0 + self.epsilon_decay * episode)
 
 
 # --------------------------------------------------------------------------- run

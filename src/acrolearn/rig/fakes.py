@@ -12,6 +12,12 @@ builds a sysfs PWM tree in a folder, :func:`mock_pin_factory` is gpiozero's own
 ``MockFactory`` with PWM pins.  :func:`fake_servo_backend` builds any of the three with a
 probe that reads the pulse back *from the fake hardware* (pigpio's table, the sysfs files,
 the mock pin's duty cycle), which is what the twin's servo follows.
+
+The sensor model of a sample (:func:`imu_sample_words`) is one function written once in the
+plain Python numba compiles (:mod:`acrolearn._jit`): compiled where numba is installed, plain
+Python on the Pi, with the same IEEE operations in the same order either way, so the words
+it gives are the same bit for bit.  The fake is the device, not the runtime: the drivers it
+answers stay plain Python.
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from acrolearn._jit import njit
 from acrolearn.rig.hal.mpu6050 import (
     ACCEL_AFS_SEL,
     ACCEL_CONFIG,
@@ -51,6 +58,53 @@ def _eremoteio():
 def _word(v: float) -> int:
     """Round and saturate to a signed 16-bit word."""
     return int(min(max(round(v), -32768), 32767))
+
+
+@njit
+def specific_force_rate(theta, theta_d, theta_dd, r, g):
+    """(radial, tangential) specific force [m/s^2] and rate [rad/s] at radius ``r`` on link 1."""
+    f_rad = -r * theta_d * theta_d - g * math.cos(theta)
+    f_tan = r * theta_dd + g * math.sin(theta)
+    return f_rad, f_tan, theta_d
+
+
+@njit
+def _sat16(v):
+    """``_word``: round half to even, then saturate to a signed 16-bit word."""
+    w = round(v)
+    if w < -32768:
+        return -32768
+    if w > 32767:
+        return 32767
+    return w
+
+
+@njit
+def imu_sample_words(theta, theta_d, theta_dd, r, g, axes, signs, bias_accel, bias_gyro, draws, walk_step,
+                     accel_noise, gyro_noise, ka, kg, temp_word, out):
+    """One burst's seven words (ax, ay, az, temp, gx, gy, gz) into ``out`` (int64[7]).
+
+    ``axes``/``signs``: index and sign of the radial, tangential and gyro axes; ``draws``:
+    standard normals, three for the gyro bias walk first when ``walk_step`` > 0 (which
+    updates ``bias_gyro`` in place), then three accelerometer and three gyro noise draws.
+    The arithmetic is that of the numpy form ``acc + bias + noise * draws`` element by element.
+    """
+    k = 0
+    if walk_step > 0.0:
+        for i in range(3):
+            bias_gyro[i] = bias_gyro[i] + walk_step * draws[i]
+        k = 3
+    f_rad, f_tan, rate = specific_force_rate(theta, theta_d, theta_dd, r, g)
+    for i in range(3):
+        a = 0.0
+        if i == axes[1]:
+            a = signs[1] * f_tan
+        elif i == axes[0]:
+            a = signs[0] * f_rad
+        out[i] = _sat16(((a + bias_accel[i]) + accel_noise * draws[k + i]) * ka)
+        w = signs[2] * rate if i == axes[2] else 0.0
+        out[4 + i] = _sat16(((w + bias_gyro[i]) + gyro_noise * draws[k + 3 + i]) * kg)
+    out[3] = temp_word
 
 
 class FakeMPU6050Bus:
@@ -85,8 +139,12 @@ class FakeMPU6050Bus:
         others = [i for i in range(3) if i != self._axis_index(imu.gyro_axis)]
         self.bias_gyro[others[0]] = math.radians(-0.7)
         self.bias_gyro[others[1]] = math.radians(0.4)
-        self.bias_accel = np.full(3, twin.accel_bias)
+        self.bias_accel = np.full(3, float(twin.accel_bias))
         self._t_last = None
+        names = (imu.radial_axis, imu.tangential_axis, imu.gyro_axis)
+        self._axes = np.array([self._axis_index(n) for n in names], dtype=np.int64)
+        self._signs = np.array([self._sign(n) for n in names])
+        self._words = np.zeros(7, dtype=np.int64)
 
     # -- helpers ---------------------------------------------------------------------
     @staticmethod
@@ -98,6 +156,7 @@ class FakeMPU6050Bus:
         return 1.0 if name[0] == "+" else -1.0
 
     def _power_on_reset(self):
+        self._scales = None  # (accel LSB per m/s^2, gyro LSB per rad/s, temperature word) of the registers
         self.regs[:] = bytes(128)
         self.regs[PWR_MGMT_1] = SLEEP
         self.regs[WHO_AM_I] = self._who
@@ -141,6 +200,7 @@ class FakeMPU6050Bus:
             return
         if reg != WHO_AM_I:
             self.regs[reg] = value
+            self._scales = None
 
     def read_byte_data(self, addr, reg):
         self._transaction(addr)
@@ -159,14 +219,12 @@ class FakeMPU6050Bus:
     # -- the sensor -------------------------------------------------------------------
     def true_signals(self, theta, theta_d, theta_dd):
         """Specific force [m/s^2] and rate [rad/s] in the sensor's x, y, z (noise-free, bias-free)."""
-        r = self.imu.radius
-        f_rad = -r * theta_d * theta_d - self.g * math.cos(theta)
-        f_tan = r * theta_dd + self.g * math.sin(theta)
+        f_rad, f_tan, rate = specific_force_rate(theta, theta_d, theta_dd, self.imu.radius, self.g)
         acc = np.zeros(3)
         gyr = np.zeros(3)
         acc[self._axis_index(self.imu.radial_axis)] = self._sign(self.imu.radial_axis) * f_rad
         acc[self._axis_index(self.imu.tangential_axis)] = self._sign(self.imu.tangential_axis) * f_tan
-        gyr[self._axis_index(self.imu.gyro_axis)] = self._sign(self.imu.gyro_axis) * theta_d
+        gyr[self._axis_index(self.imu.gyro_axis)] = self._sign(self.imu.gyro_axis) * rate
         return acc, gyr
 
     def _fill_sample(self):
@@ -174,23 +232,22 @@ class FakeMPU6050Bus:
         if self.sleeping:  # asleep: the data registers hold zeros
             self.regs[ACCEL_XOUT_H:ACCEL_XOUT_H + BURST_LENGTH] = bytes(BURST_LENGTH)
             return
+        walk = 0.0
         if self._t_last is not None and t > self._t_last and self.tw.gyro_bias_walk_dps > 0:
-            step = math.radians(self.tw.gyro_bias_walk_dps) * math.sqrt(t - self._t_last)
-            self.bias_gyro += step * self.rng.standard_normal(3)
+            walk = math.radians(self.tw.gyro_bias_walk_dps) * math.sqrt(t - self._t_last)
         self._t_last = t
         th, om, omd = self.source(t)
-        acc, gyr = self.true_signals(th, om, omd)
-        acc = acc + self.bias_accel + self.tw.accel_noise * self.rng.standard_normal(3)
-        gyr = gyr + self.bias_gyro + math.radians(self.tw.gyro_noise_dps) * self.rng.standard_normal(3)
-        ka = ACCEL_LSB_PER_G[self.accel_range_g] / G0
-        kg = GYRO_LSB_PER_DPS[self.gyro_range_dps] * 180.0 / math.pi
-        words = [_word(a * ka) for a in acc]
-        words.append(_word((self.tw.temperature_c - TEMP_OFFSET_C) * TEMP_LSB_PER_C))
-        words += [_word(w * kg) for w in gyr]
-        out = bytearray()
-        for w in words:
-            out += (w & 0xFFFF).to_bytes(2, "big")
-        self.regs[ACCEL_XOUT_H:ACCEL_XOUT_H + BURST_LENGTH] = out
+        # one call for the walk's, the accelerometer's and the gyro's draws: the same numbers,
+        # in the same order, as one call of three each
+        draws = self.rng.standard_normal(9 if walk > 0.0 else 6)
+        if self._scales is None:
+            self._scales = (ACCEL_LSB_PER_G[self.accel_range_g] / G0, GYRO_LSB_PER_DPS[self.gyro_range_dps] * 180.0 /
+                            math.pi, _word((self.tw.temperature_c - TEMP_OFFSET_C) * TEMP_LSB_PER_C))
+        ka, kg, temp = self._scales
+        imu_sample_words(float(th), float(om), float(omd), self.imu.radius, self.g, self._axes, self._signs,
+                         self.bias_accel, self.bias_gyro, draws, walk, self.tw.accel_noise,
+                         math.radians(self.tw.gyro_noise_dps), ka, kg, temp, self._words)
+        self.regs[ACCEL_XOUT_H:ACCEL_XOUT_H + BURST_LENGTH] = self._words.astype(">i2").tobytes()
 
 
 class StaticSource:

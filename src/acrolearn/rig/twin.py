@@ -5,7 +5,11 @@ Physics: :class:`acrolearn.sim.closedloop.Plant` on the learn config's ``rig`` p
 ``twin.physics_dt`` (the IMU period) with the servo's own limits: cruise speed
 ``servo.speed_dps`` (the actuator's angle step per physics step is speed x physics_dt, so its
 rate limit is the servo's speed) and acceleration limit ``servo.accel_limit`` (the
-trapezoidal profile).  No second copy of the physics: every step is ``Plant.step``.
+trapezoidal profile).  No second copy of the physics: every step is :func:`physics_step`, the
+physics of ``Plant.step`` (the same compiled actuator and plant functions, the same operations)
+fused into one compiled call, less the reward the twin does not use; with
+``ACROLEARN_DISABLE_JIT=1`` (the Pi) it is the same function in plain Python.  The twin is the
+device, not the runtime, so it may be compiled: the runtime driving it stays plain Python.
 
 Chain: the runtime's :class:`acrolearn.rig.hal.servo.Servo` writes a pulse to a fake backend
 (``twin.servo_backend``); each physics step the twin reads the pulse back *from the fake
@@ -23,6 +27,10 @@ from collections import deque
 
 import numpy as np
 
+from acrolearn._jit import njit
+from acrolearn.dynamics.actuators import UMAX, UMIN, actuator_step
+from acrolearn.dynamics.plant import elbow_torque
+from acrolearn.mdp.grid import wrap_angle
 from acrolearn.rig.estimation import wrap_pi
 from acrolearn.rig.fakes import FakeMPU6050Bus, fake_servo_backend
 from acrolearn.rig.hal.servo import Servo
@@ -43,6 +51,20 @@ def physics_config(rs, cfg):
     })
 
 
+@njit
+def physics_step(th, om, u, w, setpoint, P, A, dt):
+    """One physics step toward ``setpoint``: ``Plant.step``'s state update and servo power.
+
+    Returns ``(theta wrapped to [0, 2 pi), theta_d, u, u_d, setpoint clipped, power [W])``,
+    the power being M_u (at the step's start, mean elbow speed) times the mean elbow speed.
+    """
+    c = min(max(setpoint, A[UMIN]), A[UMAX])
+    th1, om1, u1, w1, _st, _ct = actuator_step(th, om, u, w, c, P, A)
+    w_mean = (u1 - u) / dt
+    torque = elbow_torque(th, om, u, w_mean, 0.0, P)
+    return wrap_angle(th1), om1, u1, w1, c, torque * w_mean
+
+
 class Twin:
     def __init__(self, rs, cfg, clock, tmpdir=None):
         self.rs = rs
@@ -56,7 +78,8 @@ class Twin:
         self.bus = FakeMPU6050Bus(self.sensor_state, rs.imu, rs.twin, clock=clock.now,
                                   g=cfg.plant_params.g, advance=getattr(clock, "advance", None),
                                   rng=np.random.default_rng(rs.twin.seed))
-        self.plant.step(self.plant.u)  # compile / warm the plant's step before any deadline
+        p = self.plant
+        physics_step(p.theta, p.theta_d, p.u, p.u_d, p.u, p.P, p.A, self.dt)  # compile / warm before any deadline
         self.reset(math.radians(rs.twin.start_theta_deg), 0.0)
 
     def reset(self, theta: float, theta_d: float = 0.0, u: float | None = None):
@@ -87,15 +110,18 @@ class Twin:
                 self.theta_dd = 0.0
                 self.t += self.dt
                 continue
-            th0, om0 = self.plant.theta, self.plant.theta_d
-            if self.plant.u_d != 0.0 and abs(self.plant.u_d) < U_D_ZERO:
+            p = self.plant
+            th0, om0 = p.theta, p.theta_d
+            if p.u_d != 0.0 and abs(p.u_d) < U_D_ZERO:
                 # a rounding residue of a stop (down to a denormal) is a stopped servo: the
                 # trapezoid would brake it for |u_d| / a ~ 0 s at a time and never move again
-                self.plant.u_d = 0.0
-            rec = self.plant.step(self.active)
-            self.theta_u += wrap_pi(rec["theta"] - th0)
-            self.theta_dd = (rec["theta_d"] - om0) / self.dt
-            self.work += rec["power"] * self.dt
+                p.u_d = 0.0
+            p.theta, p.theta_d, p.u, p.u_d, p.c, power = physics_step(th0, om0, p.u, p.u_d, float(self.active),
+                                                                      p.P, p.A, self.dt)
+            p.t += self.dt
+            self.theta_u += wrap_pi(p.theta - th0)
+            self.theta_dd = (p.theta_d - om0) / self.dt
+            self.work += power * self.dt
             self.work_t += self.dt
             self.t += self.dt
 

@@ -18,10 +18,11 @@ under the paper's actuator, <= 7 min under the physical one) and give the twin e
 (about 55 min in plain Python before) 20 min.
 
 ``--reduced`` is ``--runs 1`` plus shorter fixed-size parts: the sliding-mode comparison
-with 1 run and 1 start of 60 s, the robustness study with 1 seed of 120 s.  A reduced
-part's budget is the full budget scaled by the part's share of the full work (runs x
-starts x seconds); fixed costs (compiling, starting processes, the report) are not scaled,
-so a reduced run spends a larger share on them than the full run does.
+with 1 run and 1 start of 60 s, the robustness study with 1 seed of 120 s, the twin
+experiments with 20 episodes per run (of 100).  A reduced part's budget is the full budget
+scaled by the part's share of the full work (runs x starts x seconds; runs x episodes for
+the twin experiments); fixed costs (compiling, starting processes, the figures, the report)
+are not scaled, so a reduced run spends a larger share on them than the full run does.
 """
 
 from __future__ import annotations
@@ -45,6 +46,8 @@ SMC_FULL = {"runs": 3, "starts": 5, "seconds": 300.0}
 SMC_REDUCED = {"runs": 1, "starts": 1, "seconds": 60.0}
 ROBUSTNESS_FULL = {"seeds": 3, "seconds": 600.0}
 ROBUSTNESS_REDUCED = {"seeds": 1, "seconds": 120.0}
+EXPERIMENT_EPISODES = 100  # episodes per twin run, every preset of the experimental study
+EXPERIMENT_REDUCED = {"episodes": 20}
 
 
 def part_name(argv: list[str], ns) -> str:
@@ -68,6 +71,8 @@ def _share(part: str, runs: int, ns) -> float:
         return (ns.seeds * ns.seconds) / (ROBUSTNESS_FULL["seeds"] * ROBUSTNESS_FULL["seconds"])
     if part == "report":
         return 1.0
+    if part == "experiment":
+        return runs * (ns.episodes or EXPERIMENT_EPISODES) / (FULL_RUNS * EXPERIMENT_EPISODES)
     return runs / FULL_RUNS
 
 
@@ -104,9 +109,12 @@ def main():
                 vars(ns).update(SMC_REDUCED)
             elif part == "robustness":
                 vars(ns).update(ROBUSTNESS_REDUCED)
+            elif part == "experiment":
+                vars(ns).update(EXPERIMENT_REDUCED)
     full = runs == FULL_RUNS and not args.reduced and not args.parts
     out = {**provenance(), "mode": "full" if full else "reduced", "runs_per_configuration": runs,
-           "reduced_parts": {"smc": SMC_REDUCED, "robustness": ROBUSTNESS_REDUCED} if args.reduced else None,
+           "reduced_parts": {"smc": SMC_REDUCED, "robustness": ROBUSTNESS_REDUCED, "experiment": EXPERIMENT_REDUCED}
+           if args.reduced else None,
            "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "node": platform.node(),
                        "processor": platform.processor() or platform.machine(), "workers": args.workers},
            "load_before": _load(), "parts": {}}

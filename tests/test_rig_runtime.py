@@ -48,6 +48,8 @@ def test_twin_is_the_closedloop_plant_with_the_servos_limits():
         tr = tw.truth()
         got = (tr["theta"] % (2 * math.pi), tr["theta_d"], tr["u"])
         assert got == pytest.approx((ref.theta, ref.theta_d, ref.u), abs=1e-12)
+        p = tw.plant  # stepped by twin.physics_step: Plant.step's state, bit for bit
+        assert (p.theta, p.theta_d, p.u, p.u_d, p.c) == (ref.theta, ref.theta_d, ref.u, ref.u_d, ref.c)
 
 
 def test_actuation_latency_delays_the_motion():

@@ -8,7 +8,7 @@ It runs the steps of `reproduce all` in-process, in order, through the same step
 command uses (``acrolearn.cli.reproduce._all_steps``: each step is a command function
 called with the namespace its command line parses to), into a fresh database and report
 folder, and times each one.  It writes benchmarks/results/reproduce.json (the full run) or
-reproduce-reduced.json (anything else): per part its wall time, its budget and the ratio,
+reproduce-reduced.json (anything else; ``--out`` elsewhere): per part its wall time, its budget and the ratio,
 the total, the acrolearn version and commit, the machine and its load (the 1-minute load
 average before and after each part).
 
@@ -87,6 +87,8 @@ def main():
     ap.add_argument("--parts", help="only these parts, comma-separated (default: all; names as in the JSON)")
     ap.add_argument("--workers", type=int)
     ap.add_argument("--keep", metavar="DIR", help="keep the database and the report in DIR (default: removed)")
+    ap.add_argument("--out", metavar="FILE", help="write the times here (default: benchmarks/results/reproduce.json "
+                                                   "for the full run, reproduce-reduced.json otherwise)")
     args = ap.parse_args()
     runs = args.runs or (1 if args.reduced else FULL_RUNS)
     if runs < 1:
@@ -118,7 +120,8 @@ def main():
            "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "node": platform.node(),
                        "processor": platform.processor() or platform.machine(), "workers": args.workers},
            "load_before": _load(), "parts": {}}
-    dest = Path(__file__).parent / "results" / ("reproduce.json" if full else "reproduce-reduced.json")
+    dest = Path(args.out) if args.out else Path(__file__).parent / "results" / (
+        "reproduce.json" if full else "reproduce-reduced.json")
     t_all = time.perf_counter()
 
     def write():  # after every part: a run stopped part-way keeps the parts it finished

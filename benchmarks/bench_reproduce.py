@@ -15,7 +15,9 @@ average before and after each part).
 Budgets (full run, 2 cores): the goal of `reproduce all` is <= 60 min, and the parts'
 budgets below sum to 56 min.  They follow the goals of the simulation studies (<= 4.5 min
 under the paper's actuator, <= 7 min under the physical one) and give the twin experiments
-(about 55 min in plain Python before) 20 min.
+20 min: about 55 min before the twin's own work (fake IMU, plant step) was compiled, about
+26 min estimated since (0.47x the CPU time per run, ``benchmarks/bench_twin.py``); the rig
+runtime, plain Python on purpose, is the larger part of a twin run now.
 
 ``--reduced`` is ``--runs 1`` plus shorter fixed-size parts: the sliding-mode comparison
 with 1 run and 1 start of 60 s, the robustness study with 1 seed of 120 s, the twin

@@ -36,12 +36,14 @@ ROOT = Path(__file__).resolve().parents[1]
 SNIPPET = r"""
 import json, sys, time
 from acrolearn.rig.experiment import jobs_for, plan, run_job
+from acrolearn.provenance import provenance
 from acrolearn.rig.study import load_study
 study = load_study()
 job = jobs_for(study, plan(study, ["ICO_exp"], 1, int(sys.argv[1]), 0, None, {}), sys.argv[2], echo=False)[0]
 t0 = time.perf_counter(); c0 = time.process_time()
 run_job(job)
-print(json.dumps({"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0, "dir": job["dir"]}))
+print(json.dumps({"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0, "dir": job["dir"],
+                  "provenance": provenance()}))
 """
 WALL_CLOCK_FIELDS = {"time_unix", "acrolearn_version", "git_commit", "wall_s", "pi_seconds"}
 
@@ -82,13 +84,11 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "twin-ab.json"))
     args = ap.parse_args(argv)
     trees = {"a": Path(args.a_tree).resolve(), "b": Path(args.b_tree).resolve()}
-    rev = {k: subprocess.run(["git", "-C", str(t), "rev-parse", "--short", "HEAD"], capture_output=True,
-                             text=True).stdout.strip() for k, t in trees.items()}
     load_before = list(os.getloadavg())
     times: dict[str, list[dict]] = {"a": [], "b": []}
     with tempfile.TemporaryDirectory(prefix="acrolearn-bench-twin-") as tmp:
-        for k, t in trees.items():  # warm each tree's numba cache
-            one(t, 1, Path(tmp) / f"warm-{k}")
+        prov = {k: one(t, 1, Path(tmp) / f"warm-{k}")["provenance"] for k, t in trees.items()}  # warms numba's cache
+        rev = {k: (v.get("git_commit") or "?")[:7] for k, v in prov.items()}
         for r in range(args.rounds):
             for k, t in trees.items():
                 res = one(t, args.episodes, Path(tmp) / f"{k}{r}")
@@ -99,8 +99,8 @@ def main(argv=None) -> int:
         identical, why = same_run(Path(times["a"][0]["dir"]), Path(times["b"][0]["dir"]))
     med = {k: {m: statistics.median(x[m] for x in v) for m in ("wall", "cpu")} for k, v in times.items()}
     out = {"benchmark": "twin experiment, one ICO_exp run on the twin (simulated clock), A/B interleaved",
-           "episodes": args.episodes, "rounds": args.rounds, "a": {"tree": str(trees["a"]), "commit": rev["a"]},
-           "b": {"tree": str(trees["b"]), "commit": rev["b"]},
+           "episodes": args.episodes, "rounds": args.rounds, **prov["b"],
+           "a": {"tree": str(trees["a"]), **prov["a"]}, "b": {"tree": str(trees["b"]), **prov["b"]},
            "runs": {k: [{m: round(x[m], 3) for m in ("wall", "cpu")} | {"load": x["load"]} for x in v]
                     for k, v in times.items()},
            "median_seconds": {k: {m: round(x, 3) for m, x in v.items()} for k, v in med.items()},

@@ -16,7 +16,7 @@ Budgets (full run, 2 cores): the goal of `reproduce all` is <= 60 min, and the p
 budgets below sum to 56 min.  They follow the goals of the simulation studies (<= 4.5 min
 under the paper's actuator, <= 7 min under the physical one) and give the twin experiments
 20 min: about 55 min before the twin's own work (fake IMU, plant step) was compiled, about
-26 min estimated since (0.47x the CPU time per run, ``benchmarks/bench_twin.py``); the rig
+25 min estimated since (0.43-0.47x the CPU time per run, ``benchmarks/bench_twin.py``); the rig
 runtime, plain Python on purpose, is the larger part of a twin run now.
 
 ``--reduced`` is ``--runs 1`` plus shorter fixed-size parts: the sliding-mode comparison

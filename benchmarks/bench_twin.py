@@ -100,7 +100,7 @@ def main(argv=None) -> int:
     med = {k: {m: statistics.median(x[m] for x in v) for m in ("wall", "cpu")} for k, v in times.items()}
     out = {"benchmark": "twin experiment, one ICO_exp run on the twin (simulated clock), A/B interleaved",
            "episodes": args.episodes, "rounds": args.rounds, **prov["b"],
-           "a": {"tree": str(trees["a"]), **prov["a"]}, "b": {"tree": str(trees["b"]), **prov["b"]},
+           "a": prov["a"], "b": prov["b"],  # the checkouts by their version and commit (not their paths)
            "runs": {k: [{m: round(x[m], 3) for m in ("wall", "cpu")} | {"load": x["load"]} for x in v]
                     for k, v in times.items()},
            "median_seconds": {k: {m: round(x, 3) for m, x in v.items()} for k, v in med.items()},

@@ -176,6 +176,50 @@ def test_readme_headline_numbers_are_the_result_files():
             assert any(round(v, digits) == float(s) for v in values), f"{what}: {s} is not in {file}"
 
 
+def _hook():
+    """docs/_hooks/generated.py, the mkdocs hook that writes the generated blocks, as a module."""
+    spec = importlib.util.spec_from_file_location("acrolearn_docs_hook", ROOT / "docs" / "_hooks" / "generated.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_readme_verdict_table_is_results():
+    """The README's table of the claims' verdict counts is the one rendered from every
+    results/simulation-*/ folder (a new folder or a new decision fails this until it is shown)."""
+    expected = _hook().results_verdicts().strip()
+    m = re.search(r"<!-- verdicts:begin[^>]*-->\n(.*?)\n<!-- verdicts:end -->", (ROOT / "README.md").read_text(), re.S)
+    assert m, "README.md has no <!-- verdicts:begin --> ... <!-- verdicts:end --> block"
+    assert m.group(1).strip() == expected, f"README.md's verdict table is not results/'s; it reads now:\n{expected}"
+
+
+def test_results_page_shows_every_results_folder(tmp_path):
+    """A folder that appears under results/ (another actuator, a decided study) shows up on the
+    Results page with no edit of the page: the hook reads whatever folders are there."""
+    hook = _hook()
+    src = ROOT / "results" / "simulation-paper"
+    for act in ("paper", "physical"):
+        shutil.copytree(src, tmp_path / f"simulation-{act}")
+    doc = json.loads((src / "claims-pilot.json").read_text())
+    first = doc["claims"][0]
+    flipped = next(v for v in ("refuted", "reproduced") if v != first["verdict"])
+    decided = {**doc, "kind": "decided", "claims": [{**first, "verdict": flipped}, *doc["claims"][1:]],
+               "counts": {**doc["counts"], first["verdict"]: doc["counts"][first["verdict"]] - 1,
+                          flipped: doc["counts"][flipped] + 1}}
+    (tmp_path / "simulation-physical" / "claims-decided.json").write_text(json.dumps(decided))
+    hook.RESULTS = tmp_path
+    counts = hook.results_verdicts().splitlines()
+    assert [r.split(" | ")[:2] for r in counts[2:]] == [["| paper", "pilot"], ["| physical", "pilot"],
+                                                       ["| physical", "decided"]]
+    claims = hook.results_claims()
+    assert "| physical, decided (10 runs) |" in claims.splitlines()[0]
+    row = next(r for r in claims.splitlines() if r.startswith(f"| `{first['id']}` |"))
+    assert row.endswith(f"| {first['verdict']} | {first['verdict']} | {flipped} |"), row
+    assert "results/simulation-physical/claims-decided.json" in claims
+    hook.RESULTS = tmp_path / "none"
+    assert "No `results/simulation-*/` folder" in hook.results_verdicts()
+
+
 def test_readme_command_table_lists_every_command():
     from acrolearn.cli.app import make_parser
 
@@ -232,6 +276,12 @@ def test_the_site_builds_strict(site):
     assert all(f"<code>{t}</code>" in db for t in TABLES)
     results = (out / "results" / "index.html").read_text()
     assert "-1.76 ± 1.00" in results and "A3 -0.47 ± 0.22" in results  # generated from study-paper.json
+    for folder in sorted((ROOT / "results").glob("simulation-*")):  # every claim's verdict, from results/
+        for decision in sorted(folder.glob("claims-*.json")):
+            assert f"{folder.name}/{decision.name}" in results, decision
+            for c in json.loads(decision.read_text())["claims"]:
+                row = re.search(rf"<td><code>{re.escape(c['id'])}</code></td>(.*?)</tr>", results, re.S)
+                assert row and f"<td>{c['verdict']}</td>" in row.group(1), c["id"]
     # nothing the browser would fetch from the network
     for html in out.rglob("*.html"):
         text = html.read_text()
@@ -320,3 +370,44 @@ def test_every_public_module_has_an_api_page():
     assert not missing, f"modules without an API page (add a '::: module' line to docs/reference/api/): {missing}"
     stale = sorted(n for n in named if n.count(".") >= 2 and n not in public)
     assert not stale, f"API pages name modules that do not exist: {stale}"
+
+
+def _same(shown: str, value) -> bool:
+    shown = shown.strip().strip("`").strip('"')
+    if isinstance(value, (tuple, list)):
+        return [x.strip().strip('"`') for x in shown.strip("[]").split(",")] == [str(v) for v in value]
+    if isinstance(value, bool) or isinstance(value, str):
+        return shown == str(value)
+    return float(shown.replace(",", "")) == float(value)
+
+
+def test_parameters_page_gives_every_field_unit_default_and_reason():
+    """docs/parameters.md has a row `| field | default | unit | why |` for every field of every
+    section of a training's configuration, its default that of the `ico` preset and its reason
+    not empty (a field added to the config without a row fails this)."""
+    import dataclasses
+
+    from acrolearn.config.presets import load_preset
+
+    cfg = load_preset("ico")
+    text = (ROOT / "docs" / "parameters.md").read_text()
+    rows, section = {}, None
+    for ln in text.splitlines():
+        if m := re.match(r"## `\[([a-z]+)\]`", ln):
+            section = m.group(1)
+        cells = [c.strip() for c in re.split(r"(?<!\\)\|", ln.strip())[1:-1]] if ln.startswith("| `") else []
+        if len(cells) == 4 and section:
+            names = re.findall(r"`([a-z0-9_]+)`", cells[0])
+            defaults = [cells[1]] if len(names) == 1 else re.split(r",\s*(?![^\[]*\])", cells[1])
+            for name, default in zip(names, defaults, strict=True):
+                rows.setdefault(f"{section}.{name}", (default, cells[3]))
+    missing, wrong = [], []
+    for section in (f for f in dataclasses.fields(cfg) if dataclasses.is_dataclass(getattr(cfg, f.name))):
+        for f in dataclasses.fields(getattr(cfg, section.name)):
+            value, key = getattr(getattr(cfg, section.name), f.name), f"{section.name}.{f.name}"
+            if key not in rows or not rows[key][1]:
+                missing.append(key)
+            elif not _same(rows[key][0], value):
+                wrong.append(f"{key}: page {rows[key][0]!r}, preset {value!r}")
+    assert not missing, f"docs/parameters.md: no row (field | default | unit | why) for {missing}"
+    assert not wrong, wrong

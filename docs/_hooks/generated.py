@@ -8,7 +8,13 @@ A page holds a marker line ``<!-- generated: NAME -->``; this hook replaces it w
   that :func:`acrolearn.store.schema.create_tables` makes in memory (DuckDB);
 - ``benchmarks``: each script of ``benchmarks/`` with its docstring and the result files it wrote;
 - ``study-lc30 ACTUATOR``: the final LC30 of every configuration of the simulation study, read
-  from ``benchmarks/results/study-ACTUATOR.json`` (written by ``benchmarks/bench_study.py``).
+  from ``benchmarks/results/study-ACTUATOR.json`` (written by ``benchmarks/bench_study.py``);
+- ``results-verdicts``: the claims' verdict counts of every folder ``results/simulation-*/``
+  (:func:`acrolearn.report.results.render_markdown`);
+- ``results-claims``: every claim and its verdict in each decision of each such folder
+  (``claims-pilot.json``, ``claims-decided.json``), with what wrote it.
+
+A folder that appears under ``results/`` shows up in the last two without editing a page.
 
 The checkout's ``src`` goes first on ``sys.path``, so the site documents this checkout's code.
 """
@@ -154,8 +160,64 @@ def headline() -> str:
     return "\n".join(out) + "\n"
 
 
+# ----------------------------------------------------------------------------- results/: the claims' verdicts
+RESULTS = ROOT / "results"
+
+
+def _decisions() -> list[tuple[str, str, dict]]:
+    """(actuator, kind, claims-KIND.json) of every results/simulation-ACTUATOR/ folder, in order."""
+    import json
+
+    out = []
+    for folder in sorted(p for p in RESULTS.glob("simulation-*") if p.is_dir()):
+        for kind in ("pilot", "decided"):
+            path = folder / f"claims-{kind}.json"
+            if path.is_file():
+                out.append((folder.name.removeprefix("simulation-"), kind, json.loads(path.read_text())))
+    return out
+
+
+def _runs(doc: dict) -> str:
+    n = sorted(set(doc["runs_per_configuration"].values()))
+    return str(n[0]) if len(n) == 1 else f"{n[0]}–{n[-1]}"
+
+
+def results_verdicts() -> str:
+    from acrolearn.report.results import render_markdown
+
+    if not _decisions():
+        return "*No `results/simulation-*/` folder holds a decision yet.*\n"
+    return render_markdown(RESULTS).strip().split("\n\n")[-1] + "\n"  # the counts, after the LC30 table
+
+
+def results_claims() -> str:
+    decisions = _decisions()
+    if not decisions:
+        return "*No `results/simulation-*/` folder holds a decision yet.*\n"
+    claims: dict[str, dict] = {}
+    for _, _, doc in decisions:
+        for c in doc["claims"]:
+            claims.setdefault(c["id"], c)
+    cols = [f"{act}, {kind} ({_runs(doc)} runs)" for act, kind, doc in decisions]
+    out = ["| claim | section | the paper says | " + " | ".join(cols) + " |",
+           "|---|---|---|" + "---|" * len(cols)]
+    verdicts = [{c["id"]: c["verdict"] for c in doc["claims"]} for _, _, doc in decisions]
+    for cid, c in claims.items():
+        cells = [v.get(cid, "—") for v in verdicts]
+        out.append(f"| `{cid}` | {_escape(c['section'])} | {_escape(c['statement'])} | " + " | ".join(cells) + " |")
+    out.append("")
+    for act, kind, doc in decisions:
+        cc = doc.get("claims_commit") or {}
+        wall = doc.get("wall_seconds")
+        out.append(f"- `results/simulation-{act}/claims-{kind}.json`: acrolearn {doc['acrolearn_version']}, commit "
+                   f"`{(doc['git_commit'] or '?')[:12]}`, claims file of commit `{(cc.get('commit') or '?')[:12]}`"
+                   + (f", {wall:.0f} s wall" if wall else "") + ".")
+    return "\n".join(out) + "\n"
+
+
 GENERATORS = {"headline": headline, "cli": cli_reference, "database": database_reference,
-              "benchmarks": benchmarks_reference, "study-lc30": study_lc30}
+              "benchmarks": benchmarks_reference, "study-lc30": study_lc30,
+              "results-verdicts": results_verdicts, "results-claims": results_claims}
 
 
 def on_page_markdown(markdown: str, page, config, files) -> str:

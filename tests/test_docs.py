@@ -89,12 +89,8 @@ def test_every_shell_block_runs_or_says_why_not():
             where = f"{_rel(page)}: block {b['code'][:60]!r}"
             if "bench" in b:
                 bench = ROOT / b["bench"]
-                assert bench.is_file() and bench.parent.name == "benchmarks", f"{where}: no benchmark {b['bench']}"
-                name = bench.name
-                anchor = "benchmarks" + re.sub(r"[^a-z0-9_]", "", name.lower())  # the heading `benchmarks/NAME.py`
-                text = page.read_text()
-                assert re.search(rf"\]\([^)]*({re.escape(name)}|#{anchor})\)", text), (
-                    f"{where}: the page does not link to {b['bench']}")
+                assert bench.is_file() and bench.parent == ROOT / "benchmarks", f"{where}: no benchmark {b['bench']}"
+                assert _links_to_benchmark(page, bench), f"{where}: no link on the page resolves to {b['bench']}"
             elif "covered" in b:
                 path, _, test = b["covered"].partition("::")
                 target = ROOT / path
@@ -112,6 +108,24 @@ def test_every_shell_block_runs_or_says_why_not():
     assert runnable >= 10
 
 
+def _links_to_benchmark(page: Path, bench: Path) -> bool:
+    """Whether a Markdown link of ``page`` resolves to the script ``bench`` itself or to its
+    section of the generated benchmarks page (the hook writes a heading `benchmarks/NAME.py`
+    for every script with a docstring; its anchor is that text, slugified)."""
+    import ast
+
+    anchor = "benchmarks" + re.sub(r"[^a-z0-9_]", "", bench.name.lower())
+    documented = bool(ast.get_docstring(ast.parse(bench.read_text())))
+    for target in re.findall(r"\]\(([^)\s]+)\)", page.read_text()):
+        path, _, frag = target.partition("#")
+        resolved = (page.parent / path).resolve() if path else page.resolve()
+        if resolved == bench.resolve():
+            return True
+        if resolved == ROOT / "docs" / "reference" / "benchmarks.md" and frag == anchor and documented:
+            return True
+    return False
+
+
 def _shims(tmp: Path) -> Path:
     """A bin folder that makes `acrolearn` and `python` this interpreter and this checkout."""
     bin_ = tmp / ".bin"
@@ -126,8 +140,84 @@ def _shims(tmp: Path) -> Path:
 RUN_PAGES = [p for p in PAGES if any(b["run"] for b in _blocks(p))]
 
 
+SHELL_SYNTAX = re.compile(r"[|&;<>()$`*?\[\]~{}\\]")
+STATEFUL = re.compile(r"^\s*(cd|export|source|\.)\s|^\s*[A-Za-z_]\w*=", re.M)
+
+
+def _steps(script: str) -> list[tuple[str, object]]:
+    """The page's commands as the steps that run them, in order.
+
+    A line that is one plain command, ``acrolearn ARGS`` or ``python FILE.py ARGS`` (no pipe,
+    redirection, expansion or other shell syntax), is a step of its own, run in this process:
+    ``acrolearn`` through the console script's :func:`acrolearn.cli.app.main`, ``python FILE``
+    as ``__main__`` (runpy), with that command's argv, in the page's folder.  This spares each
+    command the start of a Python process and numba's load of every compiled function (about
+    2 s of CPU for a short ``acrolearn train``, 0.05 s in process).  Every other line (a
+    heredoc, ``&&``, ``cc``) goes to bash, whole, with ``set -euo pipefail``.  A script that sets
+    shell state (``cd``, ``export``, an assignment) runs in bash as one piece.
+    """
+    import shlex
+
+    if STATEFUL.search(script):
+        return [("sh", script)]
+    steps, shell = [], []
+    lines = iter(script.splitlines())
+    for ln in lines:
+        try:
+            words = shlex.split(ln, comments=True)
+        except ValueError:
+            words = []
+        plain = words and not ln.rstrip().endswith("\\") and not any(SHELL_SYNTAX.search(w) for w in words)
+        if plain and words[0] == "acrolearn":
+            kind = "cli"
+        elif plain and words[0] == "python" and len(words) > 1 and words[1].endswith(".py"):
+            kind = "py"
+        else:
+            shell.append(ln)
+            if m := re.search(r"<<-?\s*['\"]?(\w+)", ln):  # a heredoc: its body goes with it
+                for body in lines:
+                    shell.append(body)
+                    if body.strip() == m.group(1):
+                        break
+            continue
+        if any(x.strip() for x in shell):
+            steps.append(("sh", "\n".join(shell)))
+        shell = []
+        steps.append((kind, words[1:]))
+    if any(x.strip() for x in shell):
+        steps.append(("sh", "\n".join(shell)))
+    return steps
+
+
+def test_steps_split_plain_commands_from_shell():
+    script = ("acrolearn presets\nacrolearn train --out 'a b'   # a comment\ncat > x.py <<'PY'\nacrolearn x\nPY\n"
+              "python x.py --n 2\nacrolearn export a | head\nmkdir -p fw && acrolearn export b\n")
+    assert _steps(script) == [("cli", ["presets"]), ("cli", ["train", "--out", "a b"]),
+                              ("sh", "cat > x.py <<'PY'\nacrolearn x\nPY"), ("py", ["x.py", "--n", "2"]),
+                              ("sh", "acrolearn export a | head\nmkdir -p fw && acrolearn export b")]
+    assert _steps("cd runs\nacrolearn presets\n") == [("sh", "cd runs\nacrolearn presets\n")]
+
+
+def _run_in_process(kind: str, argv: list[str]) -> int:
+    import runpy
+
+    if kind == "cli":
+        from acrolearn.cli.app import main
+
+        return main(argv)
+    old = sys.argv
+    sys.argv = list(argv)
+    try:
+        runpy.run_path(argv[0], run_name="__main__")
+    except SystemExit as e:
+        return e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+    finally:
+        sys.argv = old
+    return 0
+
+
 @pytest.mark.parametrize("page", RUN_PAGES, ids=_rel)
-def test_the_page_commands_run(page, tmp_path):
+def test_the_page_commands_run(page, tmp_path, monkeypatch):
     blocks = [b for b in _blocks(page) if b["run"]]
     if any(b["needs_cc"] for b in blocks) and not shutil.which("cc"):
         if os.environ.get("ACROLEARN_REQUIRE_CC"):
@@ -136,12 +226,23 @@ def test_the_page_commands_run(page, tmp_path):
     work = tmp_path / "work"
     work.mkdir()
     (work / "benchmarks").symlink_to(ROOT / "benchmarks")
-    script = "set -euo pipefail\n" + "\n".join(b["run"] for b in blocks)
+    script = "\n".join(b["run"] for b in blocks)
     env = {k: v for k, v in os.environ.items() if not k.startswith("GIT_")}
     env.update(PATH=f"{_shims(tmp_path)}{os.pathsep}{env.get('PATH', '')}", PYTHONPATH=str(ROOT / "src"),
                MPLBACKEND="Agg")
-    p = subprocess.run(["bash", "-c", script], cwd=work, env=env, capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, f"{_rel(page)}: exit {p.returncode}\n{script}\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
+    for k in [k for k in os.environ if k.startswith("GIT_")]:
+        monkeypatch.delenv(k)
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    monkeypatch.chdir(work)
+    for kind, what in _steps(script):
+        if kind == "sh":
+            p = subprocess.run(["bash", "-c", "set -euo pipefail\n" + what], cwd=work, env=env, capture_output=True,
+                               text=True, timeout=300)
+            out = f"{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
+            assert p.returncode == 0, f"{_rel(page)}: exit {p.returncode}\n{what}\n{out}"
+        else:
+            rc = _run_in_process(kind, what)
+            assert rc == 0, f"{_rel(page)}: exit {rc}: {'acrolearn' if kind == 'cli' else 'python'} {' '.join(what)}"
 
 
 # ----------------------------------------------------------------------------- the README's promises
@@ -411,3 +512,24 @@ def test_parameters_page_gives_every_field_unit_default_and_reason():
                 wrong.append(f"{key}: page {rows[key][0]!r}, preset {value!r}")
     assert not missing, f"docs/parameters.md: no row (field | default | unit | why) for {missing}"
     assert not wrong, wrong
+
+
+def test_results_page_bold_numbers_are_the_result_files():
+    """On docs/results.md, every number set in bold in a section that names result files
+    (`benchmarks/results/NAME.json`) is a value of one of those files, to the digits shown
+    (``%`` a share, ``k`` and ``M`` thousands and millions): a re-measured file whose page was
+    not updated fails here."""
+    text = (ROOT / "docs" / "results.md").read_text()
+    scale = {"%": 100.0, "k": 1e-3, "M": 1e-6}
+    bad = []
+    for section in re.split(r"^## ", text, flags=re.M)[1:]:
+        files = sorted(set(re.findall(r"benchmarks/results/([\w.-]+\.json)", section)))
+        if not files:
+            continue
+        values = [v for f in files for v in _numbers(json.loads((ROOT / "benchmarks" / "results" / f).read_text()))]
+        for bold in re.findall(r"\*\*([^*]+)\*\*", section):
+            for s, unit in re.findall(r"(-?\d+(?:\.\d+)?)\s*(%|k\b|M\b)?", bold):
+                digits, k = len(s.partition(".")[2]), scale.get(unit, 1.0)
+                if not any(round(v * k, digits) == float(s) for v in values):
+                    bad.append(f"{section.splitlines()[0]}: {s}{unit} ({bold!r}) is not in {files}")
+    assert not bad, bad

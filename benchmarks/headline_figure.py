@@ -1,5 +1,5 @@
 """The README's headline figure: the paper's learner on the ICO, and the general learner on the
-physical actuator, each trained here, with the paper's stated interval beside them.
+physical actuator, each trained here, beside the band [-2, -1] of the paper's study section.
 
     python benchmarks/headline_figure.py [--runs 10] [--episodes 300] [--episode-seconds 1000]
                                          [--out docs/assets/headline.png]
@@ -7,11 +7,12 @@ physical actuator, each trained here, with the paper's stated interval beside th
 Trains the presets ``ico`` (the paper's learner and actuator) and ``ico-physical`` (the general
 learner on the momentum-consistent actuator; docs/general-learner.md) with the same code path as
 ``acrolearn train`` on all cores, and draws each preset's LC30 as mean +- sigma over its runs
-(:func:`acrolearn.viz.figures.lc_bands`) beside the interval [-2, -1] in which the paper says the
-ICO's mean LC30 ends (Section V-A).  The legend gives each preset's final LC30 with a 95 %
-bootstrap interval of the mean over runs (scipy.stats.bootstrap).  Writes the PNG (provenance in
-its metadata) and, beside it, a JSON file of the numbers drawn, the wall time and the load
-average before and after.  Full length (the defaults) takes about 2 min on a quiet 2-core machine.
+(:func:`acrolearn.viz.figures.lc_bands`) beside the band [-2, -1] in which the paper's study
+section sees a good curve's mean end (case 3, Section V-A; of the ICO the paper says "close to a
+desired energy level").  The legend gives each preset's final LC30 with a 95 % bootstrap
+interval of the mean over runs (scipy.stats.bootstrap).  Writes the PNG (provenance in its
+metadata) and, beside it, a JSON file of the numbers drawn, the wall time and the load average
+before and after.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-PAPER_ICO_INTERVAL = (-2.0, -1.0)  # Section V-A: "the curve of the corresponding mean moves into [-2, -1]"
+PAPER_ICO_INTERVAL = (-2.0, -1.0)  # Section V-A, of case 3: "the curve of the corresponding mean moves into [-2, -1]"
 PRESETS = (("ico", "paper's learner, ICO, paper actuator"),
            ("ico-physical", "general learner, physical actuator"))
 
@@ -92,7 +93,7 @@ def main(argv=None):
                            f"{record['ico']['episode_seconds']:g} s")
     ax = fig.axes[0]
     ax.axhspan(*PAPER_ICO_INTERVAL, color="tab:green", alpha=0.12, lw=0,
-               label="paper: the ICO's mean LC30 ends in [-2, -1]")
+               label="paper: a good curve's mean ends in [-2, -1] (Section V-A)")
     ax.legend(loc="lower right", fontsize="small")
     ax.set_ylim(bottom=max(ax.get_ylim()[0], -12.0))
     meta = {"title": "acrolearn: LC30 of the paper's learner and the general learner", "source": "trained by "

@@ -533,3 +533,18 @@ def test_results_page_bold_numbers_are_the_result_files():
                 if not any(round(v * k, digits) == float(s) for v in values):
                     bad.append(f"{section.splitlines()[0]}: {s}{unit} ({bold!r}) is not in {files}")
     assert not bad, bad
+
+
+def test_paper_map_lists_every_equation_once_with_its_code():
+    """The paper-map's equation table names (1) ... (14), the paper's numbered equations, each once
+    and in order, each with its section and at least one function of the API it links to."""
+    text = (ROOT / "docs" / "explanation" / "paper-map.md").read_text()
+    table = text[text.index("## Equations"):text.index("## Algorithms and definitions")]
+    numbers, linked = [], []
+    for row in (ln for ln in table.splitlines() if ln.startswith("| (")):
+        cells = [c.strip() for c in row.strip("|").split(" | ")]
+        numbers += [int(n) for n in re.findall(r"\((\d+)\)", cells[0])]
+        assert re.fullmatch(r"[IVX]+(-[A-D])?", cells[2]), row
+        linked.append(bool(re.search(r"\]\[acrolearn\.[\w.]+\]", cells[-1])))
+    assert numbers == list(range(1, 15)) and all(linked), (numbers, linked)
+    assert "fourteen equations" in text

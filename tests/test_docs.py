@@ -234,15 +234,21 @@ def test_the_page_commands_run(page, tmp_path, monkeypatch):
         monkeypatch.delenv(k)
     monkeypatch.setenv("MPLBACKEND", "Agg")
     monkeypatch.chdir(work)
-    for kind, what in _steps(script):
-        if kind == "sh":
-            p = subprocess.run(["bash", "-c", "set -euo pipefail\n" + what], cwd=work, env=env, capture_output=True,
-                               text=True, timeout=300)
-            out = f"{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
-            assert p.returncode == 0, f"{_rel(page)}: exit {p.returncode}\n{what}\n{out}"
-        else:
-            rc = _run_in_process(kind, what)
-            assert rc == 0, f"{_rel(page)}: exit {rc}: {'acrolearn' if kind == 'cli' else 'python'} {' '.join(what)}"
+    saved = dict(os.environ)  # what a command sets (a worker pool's BLAS threads) stays in its step
+    try:
+        for kind, what in _steps(script):
+            if kind == "sh":
+                p = subprocess.run(["bash", "-c", "set -euo pipefail\n" + what], cwd=work, env=env,
+                                   capture_output=True, text=True, timeout=300)
+                out = f"{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
+                assert p.returncode == 0, f"{_rel(page)}: exit {p.returncode}\n{what}\n{out}"
+            else:
+                rc = _run_in_process(kind, what)
+                cmd = f"{'acrolearn' if kind == 'cli' else 'python'} {' '.join(what)}"
+                assert rc == 0, f"{_rel(page)}: exit {rc}: {cmd}"
+    finally:
+        os.environ.clear()
+        os.environ.update(saved)
 
 
 # ----------------------------------------------------------------------------- the README's promises
@@ -291,7 +297,8 @@ def test_readme_verdict_table_is_results():
     expected = _hook().results_verdicts().strip()
     m = re.search(r"<!-- verdicts:begin[^>]*-->\n(.*?)\n<!-- verdicts:end -->", (ROOT / "README.md").read_text(), re.S)
     assert m, "README.md has no <!-- verdicts:begin --> ... <!-- verdicts:end --> block"
-    assert m.group(1).strip() == expected, f"README.md's verdict table is not results/'s; it reads now:\n{expected}"
+    assert m.group(1).strip() == expected, (
+        f"README.md's verdict table is not results/'s (python docs/_hooks/generated.py results-verdicts):\n{expected}")
 
 
 def test_results_page_shows_every_results_folder(tmp_path):

@@ -237,3 +237,7 @@ def on_page_content(html: str, page, config, files) -> str:
     """The docstrings' reStructuredText roles (``:class:`Config```) as plain code, not role text."""
     return ROLE.sub(r"\1", html)
 
+
+
+if __name__ == "__main__":  # print one block: python docs/_hooks/generated.py results-verdicts
+    print(GENERATORS[sys.argv[1]](*sys.argv[2:]), end="")

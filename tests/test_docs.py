@@ -555,3 +555,32 @@ def test_paper_map_lists_every_equation_once_with_its_code():
         linked.append(bool(re.search(r"\]\[acrolearn\.[\w.]+\]", cells[-1])))
     assert numbers == list(range(1, 15)) and all(linked), (numbers, linked)
     assert "fourteen equations" in text
+
+
+def test_the_generated_blocks_need_only_the_docs_extra():
+    """A fresh clone builds the site after `pip install -e '.[docs]'`: every generated block of
+    the hook is written with the packages of the other extras (numba, pyarrow, ...) missing."""
+    import tomllib
+
+    meta = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+
+    def names(reqs):
+        return {re.match(r"[A-Za-z0-9_.-]+", r).group(0).lower().replace("-", "_") for r in reqs}
+
+    extras = meta["optional-dependencies"]
+    other = set().union(*(names(v) for k, v in extras.items() if k not in ("docs", "test")))  # not the tools
+    blocked = sorted(other - names(extras["docs"]) - names(meta["dependencies"]) - {"acrolearn"})
+    code = ("import importlib.util, sys\n"
+            "class Missing:  # an extra that is not installed: its packages do not import\n"
+            "    def find_spec(self, name, path=None, target=None):\n"
+            f"        if name.partition('.')[0] in {blocked!r}:\n"
+            "            raise ModuleNotFoundError(f'No module named {name!r}', name=name)\n"
+            "sys.meta_path.insert(0, Missing())\n"
+            f"spec = importlib.util.spec_from_file_location('hook', {str(ROOT / 'docs/_hooks/generated.py')!r})\n"
+            "hook = importlib.util.module_from_spec(spec); spec.loader.exec_module(hook)\n"
+            "for name, fn in hook.GENERATORS.items():\n"
+            "    fn(*(['paper'] if name == 'study-lc30' else []))\n")
+    p = subprocess.run([sys.executable, "-c", code], env={**os.environ, "PYTHONPATH": str(ROOT / "src")},
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, f"blocked {blocked}:\n{p.stderr[-3000:]}"
+    assert "numba" in blocked and "matplotlib" not in blocked

@@ -358,20 +358,63 @@ def test_no_reference_outside_the_repository():
 
 
 # ----------------------------------------------------------------------------- the site
+def _not_docs_packages() -> list[str]:
+    """The packages of the extras other than ``[docs]`` (and the test tools) that a fresh
+    `pip install -e '.[docs]'` does not bring: not the base install's, not the docs extra's,
+    nor what those require in turn (mkdocs brings Jinja2)."""
+    import importlib.metadata as md
+    import tomllib
+
+    from packaging.requirements import Requirement
+
+    def key(name):
+        return re.sub(r"[-_.]+", "_", name).lower()
+
+    meta = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    extras = meta["optional-dependencies"]
+    brought, todo = set(), [Requirement(r) for r in meta["dependencies"] + extras["docs"]]
+    while todo:
+        req = todo.pop()
+        if key(req.name) in brought:
+            continue
+        brought.add(key(req.name))
+        try:
+            reqs = [Requirement(r) for r in md.requires(req.name) or []]
+        except md.PackageNotFoundError:
+            continue
+        todo += [r for r in reqs if r.marker is None
+                 or any(r.marker.evaluate({"extra": e}) for e in (req.extras or {""}))]
+    other = {key(Requirement(r).name) for k, v in extras.items() if k not in ("docs", "test") for r in v}
+    return sorted(other - brought - {"acrolearn"})
+
+
 @pytest.fixture(scope="module")
 def site(tmp_path_factory):
+    """The site, built once for the tests below, by `mkdocs build --strict` in a process where the
+    packages of the other extras do not import: a fresh clone with `pip install -e '.[docs]'`
+    builds it (the generated blocks import acrolearn)."""
     if not HAVE_MKDOCS:
         pytest.skip(NO_MKDOCS)
     out = tmp_path_factory.mktemp("site")
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "NO_MKDOCS_2_WARNING": "1"}
-    p = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--config-file", str(ROOT / "mkdocs.yml"),
-                        "--site-dir", str(out)], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    argv = ["mkdocs", "build", "--strict", "--config-file", str(ROOT / "mkdocs.yml"), "--site-dir", str(out)]
+    code = ("import sys\n"
+            "class Missing:  # an extra that is not installed: its packages do not import\n"
+            "    def find_spec(self, name, path=None, target=None):\n"
+            f"        if name.partition('.')[0] in {_not_docs_packages()!r}:\n"
+            "            raise ModuleNotFoundError(f'No module named {name!r}', name=name)\n"
+            "sys.meta_path.insert(0, Missing())\n"
+            f"sys.argv = {argv!r}\n"
+            "from mkdocs.__main__ import cli\n"
+            "cli()\n")
+    p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     return out, p
 
 
 def test_the_site_builds_strict(site):
     out, p = site
     assert p.returncode == 0, p.stderr[-4000:]
+    assert "numba" in _not_docs_packages() and "duckdb" not in _not_docs_packages()  # built without numba
     assert (out / "index.html").is_file() and (out / "assets" / "headline.png").is_file()
     from acrolearn.cli.app import make_parser
     from acrolearn.store.schema import TABLES
@@ -556,31 +599,3 @@ def test_paper_map_lists_every_equation_once_with_its_code():
     assert numbers == list(range(1, 15)) and all(linked), (numbers, linked)
     assert "fourteen equations" in text
 
-
-def test_the_generated_blocks_need_only_the_docs_extra():
-    """A fresh clone builds the site after `pip install -e '.[docs]'`: every generated block of
-    the hook is written with the packages of the other extras (numba, pyarrow, ...) missing."""
-    import tomllib
-
-    meta = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
-
-    def names(reqs):
-        return {re.match(r"[A-Za-z0-9_.-]+", r).group(0).lower().replace("-", "_") for r in reqs}
-
-    extras = meta["optional-dependencies"]
-    other = set().union(*(names(v) for k, v in extras.items() if k not in ("docs", "test")))  # not the tools
-    blocked = sorted(other - names(extras["docs"]) - names(meta["dependencies"]) - {"acrolearn"})
-    code = ("import importlib.util, sys\n"
-            "class Missing:  # an extra that is not installed: its packages do not import\n"
-            "    def find_spec(self, name, path=None, target=None):\n"
-            f"        if name.partition('.')[0] in {blocked!r}:\n"
-            "            raise ModuleNotFoundError(f'No module named {name!r}', name=name)\n"
-            "sys.meta_path.insert(0, Missing())\n"
-            f"spec = importlib.util.spec_from_file_location('hook', {str(ROOT / 'docs/_hooks/generated.py')!r})\n"
-            "hook = importlib.util.module_from_spec(spec); spec.loader.exec_module(hook)\n"
-            "for name, fn in hook.GENERATORS.items():\n"
-            "    fn(*(['paper'] if name == 'study-lc30' else []))\n")
-    p = subprocess.run([sys.executable, "-c", code], env={**os.environ, "PYTHONPATH": str(ROOT / "src")},
-                       capture_output=True, text=True, timeout=120)
-    assert p.returncode == 0, f"blocked {blocked}:\n{p.stderr[-3000:]}"
-    assert "numba" in blocked and "matplotlib" not in blocked

@@ -2,6 +2,7 @@
 
     python benchmarks/bench_core.py            # about 2 minutes on the 2-core dev machine
     python benchmarks/bench_core.py --full     # adds the 10-run ICO at full length (CLI)
+    python benchmarks/bench_core.py --pi-physical 300   # only: policy iteration under the physical actuator
 
 Wall-clock rates depend on what else runs on the machine; ``steps_per_cpu_second``
 (CPU time of the benchmark's own processes) does much less.
@@ -95,6 +96,61 @@ def bench_cold_pi(repeats: int = 15) -> dict:
     return out
 
 
+def bench_pi_physical(episodes: int, repeats: int = 7) -> dict:
+    """Where policy iteration's time goes under the physical actuator at 7201 states (case 6).
+
+    One run of ``episodes`` episodes (the SuperLU factorisations and certified rounds it
+    needed, policy iteration's share of its time), then on its final model: the band the
+    band LU would need (in the solver's order and after reverse Cuthill-McKee), and SuperLU's
+    factorisation with COLAMD, with COLAMD's ordering given again (the factors are the same,
+    the ordering's own cost spared) and in the natural order, against one solve.  CPU medians.
+    """
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+    from scipy.sparse.linalg import splu
+
+    from acrolearn.config.presets import load_preset
+    from acrolearn.learning.banded import band_extent
+    from acrolearn.learning.sparse import system
+    from acrolearn.learning.train import train_batch
+
+    cfg = load_preset("case6", {"run.episodes": episodes, "actuator.model": "physical"})
+    r = train_batch(cfg, [0])[0]
+    m = r.model
+    slu = m._slu
+    busy = r.kernel_seconds + r.merge_seconds + r.pi_seconds
+    at, b = system(m, cfg.learner.gamma, m.policy)
+
+    def cpu_ms(f):
+        ts = []
+        for _ in range(repeats):
+            c0 = time.process_time()
+            out = f()
+            ts.append(time.process_time() - c0)
+        return float(np.median(ts) * 1e3), out
+
+    colamd_ms, lu = cpu_ms(lambda: splu(at, permc_spec="COLAMD"))
+    rows = np.argsort(lu.perm_c)
+    given_ms, lu2 = cpu_ms(lambda: splu(at[:, rows], permc_spec="NATURAL"))
+    natural_ms, lu3 = cpu_ms(lambda: splu(at, permc_spec="NATURAL"))
+    solve_ms, _ = cpu_ms(lambda: lu.solve(b, trans="T"))
+    kl, ku = band_extent(m.succ, m.nk, m.nsa, m.policy, m.n_actions, m.order, m.border)
+    sym = (at + at.T).tocsr()
+    p = reverse_cuthill_mckee(sym, symmetric_mode=True)
+    coo = sym[p][:, p].tocoo()
+    rcm = int(np.abs(coo.row - coo.col).max())
+    tried = int(np.count_nonzero(m.nsa[np.arange(m.n_states) * m.n_actions + m.policy]))
+    return {"episodes": episodes, "n_states": m.n_states, "states_with_tried_policy_action": tried,
+            "nnz_A": int(at.nnz), "superlu_factorisations_per_episode": slu.factorisations / episodes,
+            "certified_rounds_per_episode": slu.certified / episodes,
+            "pi_iterations_per_episode": float(np.mean(r.episodes["pi_iterations"])),
+            "pi_share_of_worker_time": r.pi_seconds / busy,
+            "band_kl_ku_solver_order": [int(kl), int(ku)], "band_rcm_half_width": rcm,
+            "superlu_colamd_ms": colamd_ms, "superlu_given_colamd_order_ms": given_ms,
+            "superlu_natural_ms": natural_ms, "solve_ms": solve_ms,
+            "factor_nnz_colamd": int(lu.nnz), "factor_nnz_given_order": int(lu2.nnz),
+            "factor_nnz_natural": int(lu3.nnz)}
+
+
 def bench_gymnasium(n: int = 200_000) -> dict:
     try:
         import gymnasium as gym
@@ -132,8 +188,19 @@ def main():
     ap.add_argument("--episodes", type=int, default=10)
     ap.add_argument("--batch", type=int, default=5)
     ap.add_argument("--full", action="store_true")
+    ap.add_argument("--pi-physical", type=int, metavar="EPISODES",
+                    help="only where policy iteration's time goes under the physical actuator (case 6, this many "
+                         "episodes): benchmarks/results/pi-physical.json")
     args = ap.parse_args()
     from acrolearn.provenance import provenance
+
+    if args.pi_physical:
+        load = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+        res = {**provenance(), "load_before": load, **bench_pi_physical(args.pi_physical)}
+        out = Path(__file__).parent / "results" / "pi-physical.json"
+        out.write_text(json.dumps(res, indent=2) + "\n")
+        print(json.dumps(res, indent=2))
+        return
 
     res = {**provenance(), "engine": bench_engine(args.episodes, args.batch), "cold_pi": bench_cold_pi(),
            "gymnasium_acrobot_v1": bench_gymnasium()}

@@ -249,7 +249,9 @@ def test_improve_checked_is_improve_policy_or_refuses():
 @pytest.mark.parametrize("preset,actuator", [("ico", "physical"), ("case4", "physical"), ("case8", "paper")])
 def test_certified_rounds_give_the_exact_solvers_policy_after_every_episode(monkeypatch, preset, actuator):
     """Every episode's policy (and iteration count), the curves and the final values equal those
-    of policy iteration that evaluates every round exactly."""
+    of policy iteration that evaluates every round exactly, by SuperLU with its own COLAMD ordering
+    each time (the solver before the row ordering was kept between factorisations: the values
+    then differ in rounding only)."""
     import acrolearn.learning.sparse as sparse
     from acrolearn.config.presets import load_preset
     from acrolearn.learning.train import train_batch
@@ -277,6 +279,7 @@ def test_certified_rounds_give_the_exact_solvers_policy_after_every_episode(monk
     fast_seen = list(seen)
     seen.clear()
     monkeypatch.setattr(sparse.SparseEvaluation, "approximate", lambda self, *a: None)
+    monkeypatch.setattr(sparse, "REORDER_EVERY", 0)
     exact = train_batch(cfg, [0, 1])
     assert len(fast_seen) == len(seen) == 24
     for (p1, i1), (p2, i2) in zip(fast_seen, seen, strict=True):
@@ -285,7 +288,11 @@ def test_certified_rounds_give_the_exact_solvers_policy_after_every_episode(monk
     for a, b in zip(fast, exact, strict=True):
         for k in ("mean_reward", "pi_iterations", "grid_exits"):
             np.testing.assert_array_equal(a.episodes[k], b.episodes[k])
-        np.testing.assert_array_equal(a.model.v, b.model.v)
+        np.testing.assert_allclose(a.model.v, b.model.v, rtol=1e-12, atol=0.0)
+        if actuator == "paper":  # the band LU alone: bit for bit
+            np.testing.assert_array_equal(a.model.v, b.model.v)
         np.testing.assert_array_equal(a.model.policy, b.model.policy)
     if actuator == "physical" and preset == "ico":
         assert rounds["certified"] > 0  # the band is too wide there: certified rounds ran
+    # the solvers' own counts (bench_core.py --pi-physical reports them) are those rounds
+    assert sum(r.model._slu.certified for r in fast if r.model._slu is not None) == rounds["certified"]

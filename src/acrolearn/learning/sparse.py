@@ -2,8 +2,13 @@
 
 Under the physical actuator the reversal kicks move theta_d by many cells, so
 I - gamma P_pi is too wide a band for :mod:`acrolearn.learning.banded`; its exact
-evaluation is SuperLU (COLAMD ordering, :func:`exact_values`), one factorisation per
-policy-iteration round, whose fill grows with the counts.
+evaluation is SuperLU (:func:`exact_values`), one factorisation per policy-iteration round,
+whose fill grows with the counts.  SuperLU's COLAMD ordering of the rows is found at the first
+factorisation and then again every ``REORDER_EVERY`` changes of the counts; the
+factorisations between use it as given, which spares a third of their time (the pattern changes
+little from one to the next).  Their values differ from those of COLAMD at every
+factorisation in rounding only; the policy after every episode is the same
+(tests/test_learner.py).
 
 Policy iteration needs values only to pick the next policy.  The later rounds of one policy
 iteration differ from the round factorised last in the rows of a few states: a round of
@@ -33,6 +38,7 @@ EXACT_RESIDUAL = 1e-14
 ACCEPT = 1e-13  # a round's values are used if max |residual| <= this * (|R| + 2 max|v|)
 MAX_CHANGED = 64  # a round on the last exact factors: at most this many states changed since them
 FIRST_CHANGED = 8  # ... and before a GMRES step's cost has been measured
+REORDER_EVERY = 8  # COLAMD's ordering of the rows is found anew after the counts changed this many times
 
 
 @njit
@@ -85,13 +91,22 @@ def system(model, gamma: float, policy):
     return csc_matrix((data[:nnz], indices[:nnz], indptr), shape=(ns, ns)), b
 
 
-def exact_values(model, gamma: float, policy):
-    """The exact evaluation of ``policy`` on the model by SuperLU: (values, the factors)."""
+def exact_values(model, gamma: float, policy, rows=None):
+    """The exact evaluation of ``policy`` on the model by SuperLU: (values, the factors).
+
+    SuperLU orders A^T's columns (the rows of A) by COLAMD; ``rows``, an ordering kept from
+    an earlier factorisation (its ``perm_c``), is used instead, which spares COLAMD and the
+    symbolic work behind it (on the same matrix the factors are the same to the bit).
+    The factors are then of A^T with its columns in that order.
+    """
     from scipy.sparse.linalg import splu
 
     at, b = system(model, gamma, policy)
-    lu = splu(at, permc_spec="COLAMD")
-    return lu.solve(b, trans="T"), lu  # A^T^T v = b
+    if rows is None:
+        lu = splu(at, permc_spec="COLAMD")
+        return lu.solve(b, trans="T"), lu  # A^T^T v = b
+    lu = splu(at[:, rows], permc_spec="NATURAL")  # the rows of A (equations) permuted, not the unknowns
+    return lu.solve(b[rows], trans="T"), lu
 
 
 class SparseEvaluation:
@@ -102,7 +117,9 @@ class SparseEvaluation:
     ``MAX_CHANGED`` states, on the same counts (the later rounds of one policy iteration),
     is solved by GMRES preconditioned with those factors: the matrices differ in that many
     rows, so it converges within that many steps plus one, each a solve with the stored
-    factors instead of a new factorisation.
+    factors instead of a new factorisation.  Also kept: the ordering of the rows SuperLU
+    found last (``rows``), given to the factorisations until the counts have changed
+    ``REORDER_EVERY`` times since.
     """
 
     def __init__(self):
@@ -112,11 +129,24 @@ class SparseEvaluation:
         self.gamma = None
         self.factor_seconds = 0.0  # of the last exact evaluation
         self.step_seconds = 0.0  # of one GMRES step (a solve with the factors, a product)
+        self.factorisations = 0  # exact evaluations (SuperLU factorisations) so far ...
+        self.certified = 0  # ... and rounds solved on the last factors instead (for the benchmarks)
+        self.rows = None  # the ordering of the rows of A SuperLU factorises in (from its COLAMD) ...
+        self.rows_version = -1  # ... found on these counts
+        self.lu_rows = None  # the ordering self.lu was factorised in (None: SuperLU's own COLAMD)
 
     def exact(self, model, gamma: float, policy) -> np.ndarray:
         t0 = time.perf_counter()
-        v, self.lu = exact_values(model, gamma, policy)
+        if self.rows is None or model._version - self.rows_version >= REORDER_EVERY:
+            v, self.lu = exact_values(model, gamma, policy)
+            self.rows = np.argsort(self.lu.perm_c).astype(np.int32)
+            self.rows_version = model._version
+            self.lu_rows = None
+        else:
+            v, self.lu = exact_values(model, gamma, policy, self.rows)
+            self.lu_rows = self.rows
         self.factor_seconds = time.perf_counter() - t0
+        self.factorisations += 1
         self.version = model._version
         self.policy = policy.copy()
         self.gamma = gamma
@@ -138,9 +168,11 @@ class SparseEvaluation:
         n = b.shape[0]
         steps = [0]
 
+        rows = self.lu_rows  # the row order the factors are of
+
         def solve(x):
             steps[0] += 1
-            return self.lu.solve(x, trans="T")
+            return self.lu.solve(x if rows is None else x[rows], trans="T")
 
         pre = LinearOperator((n, n), matvec=solve, dtype=np.float64)
         t0 = time.perf_counter()
@@ -155,4 +187,5 @@ class SparseEvaluation:
         # ||A^-1||_inf <= 1 / (1 - gamma) (P_pi row-stochastic or zero): each solution's distance
         # to the true one is at most its residual over (1 - gamma); q = R + gamma P v moves by at
         # most as much, plus the rounding of its own sum in each of the two
+        self.certified += 1
         return v, (res + EXACT_RESIDUAL * scale) / (1.0 - gamma) + 2.0 * ulp

@@ -235,6 +235,12 @@ def test_the_page_commands_run(page, tmp_path, monkeypatch):
     monkeypatch.setenv("MPLBACKEND", "Agg")
     monkeypatch.chdir(work)
     saved = dict(os.environ)  # what a command sets (a worker pool's BLAS threads) stays in its step
+    # one core, as on a one-core machine: every command's default worker count (all cores) is 1, so
+    # no pool of processes is started (each would import numpy, numba and matplotlib, more work than
+    # a short variant's); the pools themselves are tested where they are (test_parallel, test_store)
+    cores = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    if cores:
+        os.sched_setaffinity(0, {min(cores)})
     try:
         for kind, what in _steps(script):
             if kind == "sh":
@@ -249,6 +255,8 @@ def test_the_page_commands_run(page, tmp_path, monkeypatch):
     finally:
         os.environ.clear()
         os.environ.update(saved)
+        if cores:
+            os.sched_setaffinity(0, cores)
 
 
 # ----------------------------------------------------------------------------- the README's promises

@@ -35,8 +35,8 @@ from acrolearn.analysis.intervals import ALPHA, N_RESAMPLES, bootstrap_interval,
 from acrolearn.analysis.metrics import METRICS, WINDOW, Metrics, NoData
 from acrolearn.analysis.rules import BUILTINS, Check, Claim, claims_from_dict, load_claims, parse_check
 
-__all__ = ["CHECK_VERDICTS", "METRICS", "RULE", "VERDICTS", "Check", "Claim", "NoData", "claim_verdict",
-           "decide", "evaluate", "format_results", "load_claims", "parse_check", "verdict_counts"]
+__all__ = ["CHECK_VERDICTS", "JUDGED_APART", "METRICS", "RULE", "VERDICTS", "Check", "Claim", "NoData", "claim_verdict",
+           "claims_of", "decide", "evaluate", "format_results", "load_claims", "parse_check", "verdict_counts"]
 
 RULE = ("Each check's quantity Q gets a confidence interval over runs at level 1 - 0.05/m (m: the claim's "
         "checks; a stratified BCa bootstrap). A check is 'within the noise' (an ordering of configurations) "
@@ -45,6 +45,9 @@ RULE = ("Each check's quantity Q gets a confidence interval over runs at level 1
         "reproduced when all hold, within the noise when each holds or is within the noise, else undecided. "
         "Verdicts use the mean over runs; the IQM is shown beside it.")
 CHECK_VERDICTS = ("within the noise", "holds", "refuted", "undecided", "no data")
+#: studies whose claims are judged by their own commands (``reproduce rotation|experiment --results``),
+#: not with the simulation study's
+JUDGED_APART = ("rotation", "experiment")
 VERDICTS = ("reproduced", "refuted", "within the noise", "undecided", "no data")
 
 
@@ -65,6 +68,14 @@ def decide(low, high, r_low: float, r_high: float, delta: float, ordering: bool,
     out[within] = "within the noise"
     out[~(np.isfinite(low) & np.isfinite(high))] = "undecided"
     return out
+
+
+def claims_of(claims: Sequence[Claim], studies=None, *, simulation: bool = False) -> list[Claim]:
+    """The claims of ``studies`` (names); ``simulation``: those of the simulation study (every
+    study but :data:`JUDGED_APART`)."""
+    if simulation:
+        return [c for c in claims if c.study not in JUDGED_APART]
+    return [c for c in claims if c.study in set(studies or ())]
 
 
 def claim_verdict(check_verdicts: Sequence[str]) -> str:

@@ -26,6 +26,9 @@ never reaches are reported as (episodes + 1): "not within the run".
   each block, weighted by episode length): equal simulated time for every episode length
 - ``exits(x)``  grid exits per episode over the last 30 episodes
 - ``exit_cost(x)``  LC of the second half's episodes with a grid exit minus that of those without
+- ``final_time_after(x, T)``, ``irregularity_time_after(x, T)``  the same two on the reward after
+  the first ``task.metric_after_s`` seconds of each episode ("lc_after": configurations that set it)
+- ``run_value(x, name)``  the aggregate of a per-run value ("per_run": e.g. a greedy evaluation's)
 - ``cmp(metric, controller, level)``  a metric of the controller comparison, over its start phases
 """
 
@@ -49,7 +52,7 @@ METRICS: dict[str, tuple[int, int]] = {
     "final": (1, 1), "std": (1, 1), "best_min_from": (2, 2), "first": (1, 1), "at": (2, 2), "std_at": (2, 2),
     "mean_between": (3, 3), "final_time": (2, 2), "share_below": (3, 3), "settle": (1, 2), "stays_above": (2, 2),
     "reach": (2, 2), "irregularity": (1, 1), "irregularity_time": (2, 2), "exits": (1, 1), "exit_cost": (1, 1),
-    "cmp": (3, 3),
+    "final_time_after": (2, 2), "irregularity_time_after": (2, 2), "run_value": (2, 2), "cmp": (3, 3),
 }
 
 
@@ -116,15 +119,16 @@ class Metrics:
     def _cmp_key(controller, level) -> str:
         return f"{controller}@{float(level):g}"
 
-    def _lc(self, x: str) -> np.ndarray:
+    def _lc(self, x: str, key: str = "lc") -> np.ndarray:
+        """runs x episodes of ``key``: "lc" (mean reward per step) or "lc_after" (after task.metric_after_s)."""
         d = self.data.get(x)
-        if d is None or d.get("lc") is None:
-            raise NoData(x)
-        lc = np.asarray(d["lc"], dtype=float)
+        if d is None or d.get(key) is None:
+            raise NoData(x if key == "lc" else f"{x} ({key})")
+        lc = np.asarray(d[key], dtype=float)
         if lc.ndim == 1:
             lc = lc[None, :]
         if lc.ndim != 2 or lc.size == 0:
-            raise NoData(x)
+            raise NoData(x if key == "lc" else f"{x} ({key})")
         return lc
 
     def _lc30(self, x: str) -> np.ndarray:
@@ -187,12 +191,15 @@ class Metrics:
             raise ValueError(f"mean_between({x!r}): episode range {a}..{b} is empty")
         return agg(lc[:, i:j + 1].mean(axis=1)[idx], axis=-1)
 
-    def m_final_time(self, idx, agg, x, t):
-        lc = self._lc(x)
+    def m_final_time(self, idx, agg, x, t, key="lc"):
+        lc = self._lc(x, key)
         k = int(round(float(t) / self._seconds(x)))
         if not 1 <= k <= lc.shape[1]:
             raise NoData(f"final_time({x!r}): {t:g} s is {k} episodes (the runs have {lc.shape[1]})")
         return agg(lc[:, -k:].mean(axis=1)[idx], axis=-1)
+
+    def m_final_time_after(self, idx, agg, x, t):
+        return self.m_final_time(idx, agg, x, t, "lc_after")
 
     def _curve(self, x, idx, agg):
         return agg(self._lc30(x)[idx], axis=-2)  # (..., episodes)
@@ -221,9 +228,9 @@ class Metrics:
             return np.diff(half, axis=1).std(axis=1)
         return agg(self._per_run(x, "irregularity", per_run)[idx], axis=-1)
 
-    def m_irregularity_time(self, idx, agg, x, t):
+    def m_irregularity_time(self, idx, agg, x, t, key="lc"):
         def per_run():
-            lc, sec = self._lc(x), self._seconds(x)
+            lc, sec = self._lc(x, key), self._seconds(x)
             half = lc[:, lc.shape[1] // 2:]
             k = float(t) / sec  # episodes per block (may be fractional: episodes split by time)
             n_blocks = int(half.shape[1] // k)
@@ -235,7 +242,19 @@ class Metrics:
             cum = np.vstack([np.interp(edges, pos, row) for row in c])  # time-weighted cumulative LC
             blocks = np.diff(cum, axis=1) / k
             return np.diff(blocks, axis=1).std(axis=1)
-        return agg(self._per_run(x, f"irregularity_time{t}", per_run)[idx], axis=-1)
+        return agg(self._per_run(x, f"irregularity_time{t}{key}", per_run)[idx], axis=-1)
+
+    def m_irregularity_time_after(self, idx, agg, x, t):
+        return self.m_irregularity_time(idx, agg, x, t, "lc_after")
+
+    def m_run_value(self, idx, agg, x, name):
+        v = self.data.get(x, {}).get("per_run", {}).get(name)
+        if v is None:
+            raise NoData(f"{x} (per-run {name!r})")
+        v = np.asarray([np.nan if e is None else e for e in v], dtype=float)
+        if v.shape[0] != self._lc(x).shape[0]:
+            raise ValueError(f"run_value({x!r}, {name!r}): {v.shape[0]} values for {self._lc(x).shape[0]} runs")
+        return _agg_nan(v[idx], agg)
 
     def m_exits(self, idx, agg, x):
         return agg(self._exits(x)[:, -self.w:].mean(axis=1)[idx], axis=-1)

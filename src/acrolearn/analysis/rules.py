@@ -32,7 +32,8 @@ from typing import Any
 
 from acrolearn.analysis.metrics import METRICS
 
-__all__ = ["BUILTINS", "Check", "Claim", "claims_digest", "load_claims", "parse_check", "shipped_claims_text"]
+__all__ = ["BUILTINS", "EXPERIMENT_FIELDS", "Check", "Claim", "claims_digest", "experiment_labels", "load_claims",
+           "parse_check", "shipped_claims_text"]
 
 BUILTINS = {"abs": (1, 1), "min": (1, 64), "max": (1, 64)}
 _BIN = (ast.Add, ast.Sub, ast.Mult, ast.Div)
@@ -264,6 +265,17 @@ def claims_from_dict(doc: dict, where: str, known_labels: set[str] | None) -> li
     return out
 
 
+#: the per-episode curves of the experimental study that its claims use, "EXPERIMENT.FIELD"
+EXPERIMENT_FIELDS = ("swingup_reward", "hold_reward", "mean_energy", "hold_energy")
+
+
+def experiment_labels() -> list[str]:
+    """Labels of the experimental study's curves (``ICO_exp.hold_reward``, ...): its experiments
+    (``acrolearn/rig/experiments.toml``, read as package data) times :data:`EXPERIMENT_FIELDS`."""
+    doc = tomllib.loads((resources.files("acrolearn") / "rig" / "experiments.toml").read_text())
+    return [f"{e}.{f}" for e in doc.get("experiment", {}) for f in EXPERIMENT_FIELDS]
+
+
 def shipped_claims_text() -> str:
     """The text of the shipped ``claims.toml``."""
     return (resources.files("acrolearn.analysis") / "claims.toml").read_text()
@@ -287,7 +299,7 @@ def load_claims(path: str | Path | None = None, known_labels: Sequence[str] | No
         if known_labels is None:
             from acrolearn.config.presets import list_presets
 
-            known_labels = list(list_presets())
+            known_labels = [*list_presets(), *experiment_labels()]
     else:
         where = str(path)
         text = Path(path).read_text()

@@ -22,11 +22,11 @@ def results_folder(args) -> Path | None:
     return None if args.results is None else Path(args.results) / f"simulation-{args.actuator}"
 
 
-def _claim_data(store, names, actuator, runs):
+def _claim_data(store, names, actuator, runs, overrides=None):
     from acrolearn.analysis.metrics import comparison_samples
     from acrolearn.report.results import collect
 
-    data, rows = collect(store, names, actuator, runs)
+    data, rows = collect(store, names, actuator, runs, overrides)
     comparison = store.comparison(actuator)
     claim_data = dict(data)
     if comparison is not None:
@@ -35,14 +35,19 @@ def _claim_data(store, names, actuator, runs):
 
 
 def _more_runs(store, names, actuator, runs: dict[str, int], overrides, max_batch: int = 5):
-    """A plan of the study runner that brings each label to ``runs[label]`` runs (only the missing ones)."""
+    """A plan of the study runner that brings each label to ``runs[label]`` runs (only the missing
+    ones), and each episode-length label's companion with the reward after 60 s
+    (:func:`acrolearn.report.results.after_companions`) to as many."""
     from acrolearn.experiments.studies import Plan, Task, config_id, get_study, study_members
+    from acrolearn.report.results import after_companions
 
     top = max(runs.values())
     configs = {}
     for n in names:
         for lab, cfg in study_members(get_study(n), actuator, top, overrides):
             configs.setdefault(config_id(cfg), (lab, cfg))
+    for lab, cfg in after_companions(actuator, top, overrides):
+        configs.setdefault(config_id(cfg), (lab, cfg))
     tasks, total, done = [], 0, 0
     for cid, (lab, cfg) in configs.items():
         want = runs.get(lab, 0)
@@ -54,41 +59,56 @@ def _more_runs(store, names, actuator, runs: dict[str, int], overrides, max_batc
     return Plan(studies=[], configs=configs, tasks=tasks, runs_total=total, runs_done=done)
 
 
+def _train(args, names, runs: dict[str, int]) -> tuple[int | None, dict, tuple]:
+    """Train what ``runs`` asks for (the missing runs only), then collect: (code, stats, claim data)."""
+    from acrolearn._parallel import default_workers
+    from acrolearn.experiments.studies import execute
+
+    store, code = _open_store(args.db)
+    if code is not None:
+        return code, {}, (None, None, None)
+    ov = _overrides(args.set)
+    with store:
+        plan = _more_runs(store, names, args.actuator, runs, ov)
+        stats = execute(store, plan, backend=args.backend, workers=args.workers or default_workers(),
+                        address=args.address)
+        return None, {**stats, "runs_total": plan.runs_total}, _claim_data(store, names, args.actuator, runs, ov)
+
+
 def decide_and_record(args, names: list[str], pilot_summary: dict) -> tuple[int, dict | None]:
     """Decide the claims on the pilot, run the design with ``--decide``, write ``--results``: (code, summary)."""
-    from acrolearn._parallel import default_workers
     from acrolearn.analysis import claims as C
     from acrolearn.analysis.design import stein_runs
     from acrolearn.config.schema import ConfigError
-    from acrolearn.experiments.studies import BackendError, execute
+    from acrolearn.experiments.studies import BackendError
     from acrolearn.outputs import OutputError
     from acrolearn.report.results import results_files, write_results
     from acrolearn.store import StoreInputError, StoreRuntimeError
 
-    claims = C.load_claims()
+    claims = C.claims_of(C.load_claims(), simulation=True)
     t0 = time.perf_counter()
     out: dict = {}
     try:
         with _open_read(args.db) as store:
-            data, rows, claim_data = _claim_data(store, names, args.actuator, args.runs)
+            labels = [lab for n in names for lab, _ in store.study_members(n, args.actuator)]
+        # the pilot, with the episode-length companions trained on the pilot's runs (reward after 60 s)
+        code, stats, (data, rows, claim_data) = _train(args, names, dict.fromkeys(labels, args.runs))
+        if code is not None:
+            return code, None
+        out["companion_runs_written"] = stats["runs_written"]
         pilot = C.evaluate(claims, claim_data)
         out["pilot"] = C.verdict_counts(pilot)
         files = results_files(args.actuator, "pilot", data, rows, pilot, wall_seconds=pilot_summary["wall_seconds"],
                               design=None)
         if args.decide:
             design = stein_runs(pilot, args.runs, args.max_runs)
-            store, code = _open_store(args.db)
+            t1 = time.perf_counter()
+            code, stats, (data, rows, claim_data) = _train(args, names, design["runs"])
             if code is not None:
                 return code, None
-            t1 = time.perf_counter()
-            with store:
-                plan = _more_runs(store, names, args.actuator, design["runs"], _overrides(args.set))
-                stats = execute(store, plan, backend=args.backend, workers=args.workers or default_workers(),
-                                address=args.address)
-                data, rows, claim_data = _claim_data(store, names, args.actuator, design["runs"])
             decided = C.evaluate(claims, claim_data)
             wall = time.perf_counter() - t1
-            design = {**design, "runs_written": stats["runs_written"], "runs_total": plan.runs_total,
+            design = {**design, "runs_written": stats["runs_written"], "runs_total": stats["runs_total"],
                       "wall_seconds_stage2": wall}
             files = results_files(args.actuator, "decided", data, rows, decided,
                                   wall_seconds=pilot_summary["wall_seconds"] + wall, design=design, previous=files)

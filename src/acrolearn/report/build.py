@@ -75,7 +75,7 @@ def build_db_report(store, out: Path, actuators: list[str] | None = None, *, ove
         acts = sorted({s["actuator"] for s in studies} | set(comparisons))
         general = [s for s in studies if s["study"] == "general"]
         sections = [_toc(acts, studies, general=bool(general), robust=bool(robust), exps=bool(exps))]
-        claim_list = claims_mod.load_claims()
+        claim_list = claims_mod.claims_of(claims_mod.load_claims(), simulation=True)
         for act in acts:
             sections.extend(actuator_sections(figs, store, act, studies, defs, comparisons.get(act), claim_list,
                                               stage))

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from acrolearn.cli.common import STOPPED, _err, _first_line, _open_read, _open_store, _overrides, _stopped
 
-__all__ = ["decide_and_record", "results_folder"]
+__all__ = ["apart_folder", "decide_and_record", "results_folder", "write_apart"]
 
 
 def results_folder(args) -> Path | None:
@@ -127,3 +127,22 @@ def decide_and_record(args, names: list[str], pilot_summary: dict) -> tuple[int,
                     1), None
     out["wall_seconds"] = time.perf_counter() - t0
     return 0, out
+
+
+def apart_folder(args, name: str) -> Path | None:
+    """``--results DIR`` of `reproduce rotation|experiment`: DIR/NAME (rotation-ACTUATOR, experiment-twin)."""
+    return None if getattr(args, "results", None) is None else Path(args.results) / name
+
+
+def write_apart(args, name: str, files, command: str) -> int:
+    """Write the claims of a study judged apart (rotation, experiment) to ``--results``; an exit code."""
+    from acrolearn.outputs import OutputError
+    from acrolearn.report.results import write_results
+
+    try:
+        write_results(apart_folder(args, name), files(), overwrite=args.overwrite, command=command)
+    except OutputError as e:
+        return _err(f"{e} (the runs are saved; run the same command to write the results)", 2)
+    except OSError as e:
+        return _err(f"--results: {_first_line(e)}", 1)
+    return 0

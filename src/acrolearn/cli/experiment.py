@@ -47,6 +47,8 @@ def add_experiment_parser(subparsers):
     ex.add_argument("--seed", type=EXPERIMENT_SEED, default=0,
                     help="run r uses exploration seed SEED + r, twin seed twin.seed + r")
     ex.add_argument("--config", help="rig settings TOML under every experiment (see docs/rig.md)")
+    ex.add_argument("--results", help="write the experimental study's claims decided on these runs as JSON/CSV to "
+                    "RESULTS/experiment-twin/ (replaced with --overwrite when acrolearn wrote it)")
     ex.set_defaults(func=cmd_reproduce_experiment)
     return ex
 
@@ -112,6 +114,11 @@ def cmd_reproduce_experiment(args) -> int:
         the_plan = plan(study, names, runs, args.episodes, args.seed, base, over)
         out = Path(args.out)
         stage = _check_stage(out, args.overwrite, args.db, study)
+        from acrolearn.cli.common import _check_out
+        from acrolearn.cli.decide import apart_folder
+
+        _check_out(apart_folder(args, "experiment-twin"), overwrite=args.overwrite, option="--results",
+                   protect=[args.db])
     except (ConfigError, OutputError) as e:
         return _err(str(e), 2)
     store = None
@@ -249,9 +256,22 @@ def _run_experiment(args, study, names, the_plan, out, stage, store, t0) -> int:
     except Exception as e:  # disk full, a locked database
         return _err(f"writing results failed: {str(e).splitlines()[0]} (the runs are kept in {stage}; run the "
                     f"same command to write them)", 1)
+    if getattr(args, "results", None) is not None:
+        from acrolearn.cli.decide import apart_folder, write_apart
+        from acrolearn.report.results import experiment_files
+
+        files = experiment_files(grouped, summary["wall_seconds"], the_plan["episodes"])
+        code = write_apart(args, "experiment-twin", lambda: files, STAGE_COMMAND)
+        if code:
+            return code
+        summary["claims"] = json.loads(files["claims-pilot.json"])["counts"]
+        summary["results"] = str(apart_folder(args, "experiment-twin"))
     if args.json:
         print(json.dumps(summary))
         return 0
+    if "claims" in summary:
+        print("experiment claims: " + ", ".join(f"{v} {k}" for k, v in summary["claims"].items()) + f"; results: "
+              f"{summary['results']}")
     for n in names:
         s = summ[n]
         l10 = s["last10"]

@@ -175,7 +175,7 @@ def _rotation_step(args, parts):
     out = str(parts / "rotation")
     argv = ["reproduce", "rotation", "--db", args.db, "--out", out, "--runs", str(args.runs), *_flags(args)]
     return argv, argparse.Namespace(
-        cmd="reproduce", what="rotation", runs=args.runs, actuator="paper", set=None, out=out,
+        cmd="reproduce", what="rotation", runs=args.runs, actuator="paper", set=None, out=out, results=None,
         overwrite=args.overwrite, db=args.db, workers=args.workers, json=False, func=cmd_reproduce_rotation)
 
 
@@ -197,7 +197,7 @@ def _experiment_step(args, parts):
     argv = ["reproduce", "experiment", "--db", args.db, "--out", out, "--runs", str(args.runs), *_flags(args)]
     return argv, argparse.Namespace(
         cmd="reproduce", what="experiment", out=out, overwrite=args.overwrite, runs=args.runs, episodes=None,
-        only=None, seed=0, config=None, set=None, workers=args.workers, db=args.db, json=False,
+        only=None, seed=0, config=None, set=None, workers=args.workers, db=args.db, json=False, results=None,
         func=cmd_reproduce_experiment)
 
 
@@ -210,6 +210,9 @@ def _report_step(args):
 
 
 def cmd_reproduce_rotation(args) -> int:
+    import time
+
+    from acrolearn.cli.decide import apart_folder, write_apart
     from acrolearn.experiments.rotation import figures, run_rotation, summary
     from acrolearn.outputs import OutputError
     from acrolearn.provenance import provenance
@@ -222,6 +225,8 @@ def cmd_reproduce_rotation(args) -> int:
         # the configuration run_rotation trains (checked here, recorded in the manifest)
         rcfg = load_preset("rotation", {"run.runs": args.runs, "actuator.model": args.actuator, **ov})
         _check_out(args.out, overwrite=args.overwrite, protect=[args.db])  # before training
+        _check_out(apart_folder(args, f"rotation-{args.actuator}"), overwrite=args.overwrite, option="--results",
+                   protect=[args.db])
     except (OutputError, ConfigError) as e:
         return _err(str(e), 2)
     store, code = _open_store(args.db)
@@ -232,7 +237,9 @@ def cmd_reproduce_rotation(args) -> int:
     try:
         with _staged(args.out, "reproduce rotation", overwrite=args.overwrite, protect=[args.db],
                      config_toml=rcfg.to_toml(), state=saved.state) as stage:
+            t0 = time.perf_counter()
             res = run_rotation(args.runs, args.actuator, ov, args.workers)
+            wall = time.perf_counter() - t0
             cfg = res["config"]
             s = {**provenance(), "actuator": args.actuator, **summary(res)}
             if store is not None:
@@ -252,9 +259,21 @@ def cmd_reproduce_rotation(args) -> int:
     finally:
         if store is not None:
             store.close()
+    if getattr(args, "results", None) is not None:
+        from acrolearn.report.results import rotation_files
+
+        files = rotation_files(res, args.actuator, wall)
+        code = write_apart(args, f"rotation-{args.actuator}", lambda: files, "reproduce rotation")
+        if code:
+            return code
+        s["claims"] = json.loads(files["claims-pilot.json"])["counts"]
+        s["results"] = str(apart_folder(args, f"rotation-{args.actuator}"))
     if args.json:
         print(json.dumps(s))
     else:
+        if "claims" in s:
+            print("rotation claims: " + ", ".join(f"{v} {k}" for k, v in s["claims"].items()) + f"; results: "
+                  f"{s['results']}")
         print(f"rotation ({args.actuator}): sustained rotation in {s['sustained_runs']}/{s['runs']} runs; "
               f"mean |theta_d| over the last 100 s = {s['mean_abs_thetad']:.2f} ± {s['mean_abs_thetad_std']:.2f} "
               f"rad/s (target {s['target_rad_s']:.2f})")
@@ -298,5 +317,7 @@ def add_parser(sub) -> None:
         actuator_option("paper"), set_option(), out_options(help="folder for figures and summary.json"),
         db_option(), workers_option(), json_option()])
     rro.add_argument("--runs", type=runs, default=10)
+    rro.add_argument("--results", help="write the rotation claims' verdicts as JSON/CSV to RESULTS/rotation-ACTUATOR/ "
+                     "(replaced with --overwrite when acrolearn wrote it)")
     rro.set_defaults(func=cmd_reproduce_rotation)
     add_experiment_parser(rsub)  # reproduce experiment: the experimental study on the twin

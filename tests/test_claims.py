@@ -34,6 +34,11 @@ def _all_data(runs=6):
                "grid_exits": (rng.random((runs, EPISODES.get(k, 300))) < 0.3).astype(float),
                "episode_seconds": SECONDS.get(k, 1000.0)}
            for i, k in enumerate(list_presets())}
+    for k in ("ico", "el1", "el2", "el3", "el4"):  # the companions' reward after the first 60 s
+        out[k]["lc_after"] = out[k]["lc"] + 0.3
+    out["rotation"]["per_run"] = {"sustained": list((rng.random(runs) < 0.9).astype(float)),
+                                  "mean_abs_thetad": list(4.7 + rng.normal(0, 0.3, runs)),
+                                  "rel_error": list(rng.normal(0, 0.05, runs))}
     out["compare"] = {"samples": {f"{c}@{lev:g}": {"rms": list(0.05 * (j + 1) + 0.01 * rng.random(5)),
                                                    "max_dev": list(0.1 * (j + 1) + 0.01 * rng.random(5))}
                                   for j, c in enumerate(("learned", "smc", "smc-from-0.25"))
@@ -178,11 +183,24 @@ def test_evaluate_decides_clear_cases_and_reports_the_numbers():
     assert "Verdict rule" in C.format_results(list(res.values()))
 
 
-def test_shipped_claims_evaluate_and_reversing_a_check_swaps_holds_and_refuted():
-    cl = C.load_claims()
-    data = _all_data()
-    res = C.evaluate(cl, data, **FAST)
-    assert {r["verdict"] for r in res} <= set(C.VERDICTS) and "no data" not in {r["verdict"] for r in res}
+def _experiment_data(runs=4):
+    from acrolearn.analysis.rules import EXPERIMENT_FIELDS, experiment_labels
+
+    rng = np.random.default_rng(2)
+    exps = sorted({lab.split(".")[0] for lab in experiment_labels()})
+    out = {}
+    for i, e in enumerate(exps):
+        for f in EXPERIMENT_FIELDS:
+            end = 4.3 if "energy" in f else (-6.0 if f == "swingup_reward" else -0.6) - 0.3 * i
+            start = 0.5 if "energy" in f else -18.0
+            curve = end + (start - end) * np.exp(-np.arange(100) / (8.0 + 3 * i))
+            out[f"{e}.{f}"] = {"lc": curve + rng.normal(0, 0.2, (runs, 100))}
+    return out
+
+
+def _reversals(cl, data, **kw) -> tuple[list[dict], int]:
+    """Evaluate, then reverse every one-sided check: holds and refuted swap, the rest stays."""
+    res = C.evaluate(cl, data, **FAST, **kw)
     n_swapped = 0
     for c, r in zip(cl, res, strict=True):
         one_sided = [i for i, ch in enumerate(c.checks) if math.isinf(ch.low) or math.isinf(ch.high)]
@@ -190,10 +208,40 @@ def test_shipped_claims_evaluate_and_reversing_a_check_swaps_holds_and_refuted()
             continue
         rev = C.Claim(c.id, c.section, c.statement, c.study,
                       tuple(ch.reversed() if i in one_sided else ch for i, ch in enumerate(c.checks)))
-        (rr,) = C.evaluate([rev], data, **FAST)
+        (rr,) = C.evaluate([rev], data, **FAST, **kw)
         for i in one_sided:
             a, b = r["checks"][i]["verdict"], rr["checks"][i]["verdict"]
             assert (a, b) in {("holds", "refuted"), ("refuted", "holds"), ("undecided", "undecided"),
                               ("within the noise", "within the noise")}, (c.id, c.checks[i].expr, a, b)
             n_swapped += a in ("holds", "refuted")
+    return res, n_swapped
+
+
+def test_shipped_claims_evaluate_and_reversing_a_check_swaps_holds_and_refuted():
+    cl = C.load_claims()
+    sim = C.claims_of(cl, simulation=True) + C.claims_of(cl, ["rotation"])
+    res, n_swapped = _reversals(sim, _all_data())
+    assert {r["verdict"] for r in res} <= set(C.VERDICTS) and "no data" not in {r["verdict"] for r in res}
     assert n_swapped >= 20
+    exp = C.claims_of(cl, ["experiment"])
+    assert exp and not {c.study for c in sim} & set(C.JUDGED_APART) - {"rotation"}
+    res, n_swapped = _reversals(exp, _experiment_data(), window=10)
+    assert "no data" not in {r["verdict"] for r in res} and n_swapped >= 5
+
+
+def test_the_after_60_s_and_per_run_metrics():
+    lc = np.tile(np.arange(10.0), (3, 1))  # 3 runs x 10 episodes of 100 s
+    m = Metrics({"x": {"lc": lc, "lc_after": lc + 1.0, "episode_seconds": 100.0,
+                       "per_run": {"sustained": [1.0, 0.0, 1.0]}}})
+    idx = np.arange(3)
+    assert m.value("final_time_after", ("x", 300.0), idx) == pytest.approx(9.0)  # episodes 8-10, + 1
+    assert m.value("final_time", ("x", 300.0), idx) == pytest.approx(8.0)
+    # blocks of 100 s of the second half's after-60 curve: 6, 7, ..., 10, differences 1 everywhere: sigma 0
+    assert m.value("irregularity_time_after", ("x", 100.0), idx) == pytest.approx(0.0)
+    assert m.value("irregularity_time_after", ("x", 100.0), idx) == m.value("irregularity_time", ("x", 100.0), idx)
+    assert m.value("run_value", ("x", "sustained"), idx) == pytest.approx(2 / 3)
+    assert m.value("run_value", ("x", "sustained"), np.array([[0, 0, 2], [1, 1, 1]])).tolist() == [1.0, 0.0]
+    with pytest.raises(C.NoData):
+        Metrics({"x": {"lc": lc, "episode_seconds": 100.0}}).value("final_time_after", ("x", 300.0), idx)
+    with pytest.raises(C.NoData):
+        m.value("run_value", ("x", "speed"), idx)

@@ -148,3 +148,12 @@ def test_decide_writes_results_and_resumes(tmp_path):
     args.overwrite = True
     code, again = decide_and_record(args, names, {"wall_seconds": 1.0})
     assert code == 0 and again["runs_written"] == 0 and again["runs_per_configuration"] == out["runs_per_configuration"]
+    from acrolearn.report.results import after_companions
+    from acrolearn.store import config_id
+
+    (lab, comp), *_ = after_companions("paper", 2, ov)
+    with Store(db) as s:  # the statistic does not change the learning: the same curves
+        member = dict(s.study_members("episode-length", "paper"))[lab]
+        assert config_id(comp) != member
+        np.testing.assert_array_equal(s.episode_matrix(config_id(comp), "mean_reward", [0, 1]),
+                                      s.episode_matrix(member, "mean_reward", [0, 1]))

@@ -13,7 +13,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from acrolearn.cli.common import STOPPED, _err, _first_line, _open_read, _open_store, _overrides, _stopped
+from acrolearn.cli.common import STOPPED, _err, _first_line, _open_store, _overrides, _stopped
 
 __all__ = ["apart_folder", "decide_and_record", "results_folder", "write_apart"]
 
@@ -59,20 +59,16 @@ def _more_runs(store, names, actuator, runs: dict[str, int], overrides, max_batc
     return Plan(studies=[], configs=configs, tasks=tasks, runs_total=total, runs_done=done)
 
 
-def _train(args, names, runs: dict[str, int]) -> tuple[int | None, dict, tuple]:
-    """Train what ``runs`` asks for (the missing runs only), then collect: (code, stats, claim data)."""
+def _train(store, args, names, runs: dict[str, int]) -> tuple[dict, tuple]:
+    """Train what ``runs`` asks for (the missing runs only), then collect: (stats, claim data)."""
     from acrolearn._parallel import default_workers
     from acrolearn.experiments.studies import execute
 
-    store, code = _open_store(args.db)
-    if code is not None:
-        return code, {}, (None, None, None)
     ov = _overrides(args.set)
-    with store:
-        plan = _more_runs(store, names, args.actuator, runs, ov)
-        stats = execute(store, plan, backend=args.backend, workers=args.workers or default_workers(),
-                        address=args.address)
-        return None, {**stats, "runs_total": plan.runs_total}, _claim_data(store, names, args.actuator, runs, ov)
+    plan = _more_runs(store, names, args.actuator, runs, ov)
+    stats = execute(store, plan, backend=args.backend, workers=args.workers or default_workers(),
+                    address=args.address)
+    return {**stats, "runs_total": plan.runs_total}, _claim_data(store, names, args.actuator, runs, ov)
 
 
 def decide_and_record(args, names: list[str], pilot_summary: dict) -> tuple[int, dict | None]:
@@ -89,31 +85,31 @@ def decide_and_record(args, names: list[str], pilot_summary: dict) -> tuple[int,
     t0 = time.perf_counter()
     out: dict = {}
     try:
-        with _open_read(args.db) as store:
-            labels = [lab for n in names for lab, _ in store.study_members(n, args.actuator)]
-        # the pilot, with the episode-length companions trained on the pilot's runs (reward after 60 s)
-        code, stats, (data, rows, claim_data) = _train(args, names, dict.fromkeys(labels, args.runs))
+        store, code = _open_store(args.db)  # one session: the companions, then the design's runs
         if code is not None:
             return code, None
-        out["companion_runs_written"] = stats["runs_written"]
-        pilot = C.evaluate(claims, claim_data)
-        out["pilot"] = C.verdict_counts(pilot)
-        files = results_files(args.actuator, "pilot", data, rows, pilot, wall_seconds=pilot_summary["wall_seconds"],
-                              design=None)
-        if args.decide:
-            design = stein_runs(pilot, args.runs, args.max_runs)
-            t1 = time.perf_counter()
-            code, stats, (data, rows, claim_data) = _train(args, names, design["runs"])
-            if code is not None:
-                return code, None
-            decided = C.evaluate(claims, claim_data)
-            wall = time.perf_counter() - t1
-            design = {**design, "runs_written": stats["runs_written"], "runs_total": stats["runs_total"],
-                      "wall_seconds_stage2": wall}
-            files = results_files(args.actuator, "decided", data, rows, decided,
-                                  wall_seconds=pilot_summary["wall_seconds"] + wall, design=design, previous=files)
-            out.update(decided=C.verdict_counts(decided), runs_per_configuration=design["runs"],
-                       runs_written=stats["runs_written"], wall_seconds_stage2=wall)
+        with store:
+            labels = [lab for n in names for lab, _ in store.study_members(n, args.actuator)]
+            # the pilot, with the episode-length companions trained on the pilot's runs (reward after 60 s)
+            stats, (data, rows, claim_data) = _train(store, args, names, dict.fromkeys(labels, args.runs))
+            out["companion_runs_written"] = stats["runs_written"]
+            pilot = C.evaluate(claims, claim_data)
+            out["pilot"] = C.verdict_counts(pilot)
+            files = results_files(args.actuator, "pilot", data, rows, pilot,
+                                  wall_seconds=pilot_summary["wall_seconds"], design=None)
+            if args.decide:
+                design = stein_runs(pilot, args.runs, args.max_runs)
+                t1 = time.perf_counter()
+                stats, (data, rows, claim_data) = _train(store, args, names, design["runs"])
+                decided = C.evaluate(claims, claim_data)
+                wall = time.perf_counter() - t1
+                design = {**design, "runs_written": stats["runs_written"], "runs_total": stats["runs_total"],
+                          "wall_seconds_stage2": wall}
+                files = results_files(args.actuator, "decided", data, rows, decided,
+                                      wall_seconds=pilot_summary["wall_seconds"] + wall, design=design,
+                                      previous=files)
+                out.update(decided=C.verdict_counts(decided), runs_per_configuration=design["runs"],
+                           runs_written=stats["runs_written"], wall_seconds_stage2=wall)
         folder = results_folder(args)
         if folder is not None:
             write_results(folder, files, overwrite=args.overwrite, command="reproduce simulation")

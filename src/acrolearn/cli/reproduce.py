@@ -220,6 +220,7 @@ def cmd_reproduce_rotation(args) -> int:
 
     if args.runs < 1:
         return _err(f"--runs: must be >= 1, got {args.runs}", 2)
+    provenance()  # read (and cached) now: the outputs record the code that ran, not a later checkout
     try:
         ov = _overrides(args.set)
         # the configuration run_rotation trains (checked here, recorded in the manifest)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from _browser import CHROMIUM, launch
-from acrolearn.analysis.claims import VERDICTS, load_claims
+from acrolearn.analysis.claims import VERDICTS, claims_of, load_claims
 from acrolearn.experiments.studies import run_studies
 from acrolearn.store import Store
 
@@ -42,7 +42,7 @@ def test_report_has_every_figure_table_and_a_verdict_per_claim(report_dir):
     # the final LC30 table holds every configuration of both studies
     for label in ("ico", "A1", "A2", "A3", "A-all", "m2-1.0", "m2-1.5", "m2-3.0", "m2-4.0"):
         assert f"<b>{label}</b>" in page
-    claims = load_claims()
+    claims = claims_of(load_claims(), simulation=True)  # rotation and the experiment: judged apart
     verdicts = re.findall(r"<td class='verdict v-[a-z-]+'>([a-z ]+)", page)
     verdicts = [v.strip() for v in verdicts]
     assert len(verdicts) == len(claims)
@@ -90,7 +90,7 @@ def test_report_renders_in_headless_chromium(report_dir, tmp_path):
             browser.close()
     assert errors == []
     assert n_img >= 10 and broken == []
-    assert n_verdicts == len(load_claims())
+    assert n_verdicts == len(claims_of(load_claims(), simulation=True))
     import matplotlib.image as mpimg
 
     img = mpimg.imread(shot)

@@ -99,6 +99,9 @@ def test_committed_results_parse_and_match_the_schema():
 
 def test_verdict_table_is_rendered_from_every_results_folder():
     table = render_verdicts(RESULTS)
+    studies = (ROOT / "docs" / "studies.md").read_text()
+    docs = re.search(r"<!-- verdicts:begin -->\n\n(.*?)<!-- verdicts:end -->", studies, re.S)
+    assert docs and docs.group(1) == table, "docs/studies.md: the verdict table is not the one rendered from results/"
     for folder in sorted(p for p in RESULTS.iterdir() if p.is_dir()):
         for k in ("pilot", "decided"):
             f = folder / f"claims-{k}.json"

@@ -157,12 +157,21 @@ def test_compare_smc_end_to_end_into_the_database(tmp_path):
 
 
 def test_reproduce_rotation_sustains_rotation(tmp_path):
-    r = cli("reproduce", "rotation", "--runs", "2", "--json", "--out", str(tmp_path / "rot"))
+    r = cli("reproduce", "rotation", "--runs", "2", "--json", "--out", str(tmp_path / "rot"), "--results",
+            str(tmp_path / "res"))
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     assert s["sustained_runs"] >= 1
     assert s["mean_abs_thetad"] == pytest.approx(s["target_rad_s"], rel=0.3)
     assert (tmp_path / "rot" / "rotation-phase-last-episode.png").is_file()
+    # the rotation claims, decided on these runs: rot-rotates from the greedy evaluations
+    doc = json.loads((tmp_path / "res" / "rotation-paper" / "claims-pilot.json").read_text())
+    assert sum(doc["counts"].values()) == 2 == sum(s["claims"].values())
+    rot = next(c for c in doc["claims"] if c["id"] == "rot-rotates")["checks"][0]
+    assert rot["estimate"] == pytest.approx(s["sustained_runs"] / 2)
+    # a second run into the same --results without --overwrite: refused before training, nothing written
+    r = cli("reproduce", "rotation", "--runs", "2", "--out", str(tmp_path / "rot2"), "--results", str(tmp_path / "res"))
+    assert r.returncode == 2 and "--results" in r.stderr and not (tmp_path / "rot2").exists()
 
 
 def test_plant_start_on_an_energy_level():

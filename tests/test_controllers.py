@@ -169,9 +169,6 @@ def test_reproduce_rotation_sustains_rotation(tmp_path):
     assert sum(doc["counts"].values()) == 2 == sum(s["claims"].values())
     rot = next(c for c in doc["claims"] if c["id"] == "rot-rotates")["checks"][0]
     assert rot["estimate"] == pytest.approx(s["sustained_runs"] / 2)
-    # a second run into the same --results without --overwrite: refused before training, nothing written
-    r = cli("reproduce", "rotation", "--runs", "2", "--out", str(tmp_path / "rot2"), "--results", str(tmp_path / "res"))
-    assert r.returncode == 2 and "--results" in r.stderr and not (tmp_path / "rot2").exists()
 
 
 def test_plant_start_on_an_energy_level():

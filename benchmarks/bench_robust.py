@@ -1,6 +1,6 @@
 """Benchmark: is a learner ever stuck at rest, and how robust is it (the widened robustness sweep).
 
-    python benchmarks/bench_robust.py starts RUN_FOLDER [RUN_FOLDER ...]
+    python benchmarks/bench_robust.py starts [--random-starts 5 --workers 2] RUN_FOLDER [RUN_FOLDER ...]
     python benchmarks/bench_robust.py sweep --out OUT.json [--seconds 90 --last-seconds 30 --seeds 2
         --perturbation delay ...] LABEL=RUN_FOLDER [LABEL=RUN_FOLDER ...]
 
@@ -16,33 +16,49 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import time
 
 
-def starts(folders):
+def _start(job):
     from acrolearn.control.tabular import TabularPolicy
     from acrolearn.experiments.robustness import load_policies
-    from acrolearn.experiments.scoring import START_SET_DEG, SWING_UP_WITHIN_S, swung_up
+    from acrolearn.experiments.scoring import SWING_UP_WITHIN_S
     from acrolearn.sim.rollout import evaluate
+
+    folder, r, theta0 = job
+    pols, cfg = load_policies(folder)
+    ev = evaluate(TabularPolicy(pols[r], cfg), cfg, SWING_UP_WITHIN_S, last_seconds=SWING_UP_WITHIN_S, theta0=theta0)
+    return ev["swing_up_s"]
+
+
+def starts(folders, random_starts: int = 5, workers: int = 2):
+    """Every run of each folder from every start of the evaluation set (the fixed ones and
+    ``random_starts`` held-out random ones), greedy: the time to h >= 0.9 H_d, "--" where it
+    does not swing up within 60 s, and the counts."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from acrolearn.experiments.robustness import load_policies
+    from acrolearn.experiments.scoring import START_SET_DEG, SWING_UP_WITHIN_S, start_set, swung_up
 
     for folder in folders:
         pols, cfg = load_policies(folder)
-        fails, stuck_runs = 0, 0
-        print(f"{folder} ({cfg.name}, angle step {cfg.actuator.angle_step_deg:g} deg); starts "
-              + " ".join(f"{d:+g}" for d in START_SET_DEG))
-        for r, pol in enumerate(pols):
-            row = []
-            for d in START_SET_DEG:
-                ev = evaluate(TabularPolicy(pol, cfg), cfg, SWING_UP_WITHIN_S, last_seconds=SWING_UP_WITHIN_S,
-                              theta0=math.radians(d))
-                row.append(f"{ev['swing_up_s']:5.1f}" if swung_up(ev["swing_up_s"]) else "   --")
-                fails += not swung_up(ev["swing_up_s"])
-            stuck_runs += "   --" in row
-            print(f"  run {r}: " + " ".join(row))
-        print(f"  starts that do not swing up within {SWING_UP_WITHIN_S:g} s: {fails} of {len(pols) * 11}; "
-              f"runs with one: {stuck_runs} of {len(pols)}")
+        names, th = zip(*start_set(cfg.task.start_theta_deg, random_starts), strict=True)
+        jobs = [(folder, r, t) for r in range(len(pols)) for t in th]
+        with ProcessPoolExecutor(workers) as ex:
+            up = list(ex.map(_start, jobs, chunksize=4))
+        print(f"{folder} ({cfg.name}, angle step {cfg.actuator.angle_step_deg:g} deg); starts " + " ".join(names))
+        fails = fixed_fails = stuck_runs = 0
+        for r in range(len(pols)):
+            row = up[r * len(th):(r + 1) * len(th)]
+            bad = [not swung_up(x) for x in row]
+            fails += sum(bad)
+            fixed_fails += sum(bad[:len(START_SET_DEG)])
+            stuck_runs += any(bad)
+            print(f"  run {r}: " + " ".join("   --" if b else f"{x:5.1f}" for x, b in zip(row, bad, strict=True)))
+        print(f"  (run, start) that do not swing up within {SWING_UP_WITHIN_S:g} s: {fails} of {len(jobs)} "
+              f"({fixed_fails} of {len(pols) * len(START_SET_DEG)} from the fixed starts); runs with one: "
+              f"{stuck_runs} of {len(pols)}; load {os.getloadavg()[0]:.1f}")
 
 
 def sweep(args):
@@ -82,6 +98,8 @@ def main():
     sub = ap.add_subparsers(dest="cmd", required=True)
     st = sub.add_parser("starts")
     st.add_argument("folders", nargs="+")
+    st.add_argument("--random-starts", type=int, default=5, help="held-out random starts (besides the fixed ones)")
+    st.add_argument("--workers", type=int, default=2)
     sw = sub.add_parser("sweep")
     sw.add_argument("learners", nargs="+", help="LABEL=RUN_FOLDER")
     sw.add_argument("--out")
@@ -94,7 +112,7 @@ def main():
     args = ap.parse_args()
     print(f"load {os.getloadavg()}")
     if args.cmd == "starts":
-        starts(args.folders)
+        starts(args.folders, args.random_starts, args.workers)
     else:
         sweep(args)
 

@@ -114,7 +114,8 @@ def test_since_needs_a_default_and_the_declared_fields():
     assert set(classes) == set(C.SECTIONS)
     since = {(s, f.name) for s, ks in classes.items() for k in ks for f in fields(k) if SINCE in f.metadata}
     assert since == {("learner", n) for n in ("elbow_cells", "elbow_memory", "hold_steps", "epsilon_decay",
-                                              "explore_decisions", "stall_seconds", "stall_energy")} | {
+                                              "explore_decisions", "stall_seconds", "stall_energy",
+                                              "stall_levels", "stall_explore_restarts")} | {
         ("actuator", "servo_speed")}
     never = {f.name for f in fields(C.Config) if f.metadata.get(IDENTITY) is False} | {
         f"run.{f.name}" for f in fields(C.RunParams) if f.metadata.get(IDENTITY) is False}

@@ -24,7 +24,7 @@ from acrolearn.dynamics.actuators import action_codes
 from acrolearn.learning.agent import Agent
 from acrolearn.learning.model import TabularModel
 from acrolearn.learning.train import train_batch
-from acrolearn.mdp.encoding import E_D, E_DMEM, encoder_array, n_states
+from acrolearn.mdp.encoding import E_D, E_DMEM, E_STALL, encoder_array, n_states, stall_digit
 from acrolearn.sim.closedloop import Plant
 from acrolearn.sim.rollout import evaluate
 
@@ -171,3 +171,113 @@ def test_the_compiled_kernel_and_the_python_agent_see_the_same_stall_bit():
     assert kernel == set(s.tolist())
     E = encoder_array(cfg)
     assert any((x % int(E[E_D])) >= int(E[E_DMEM]) for x in kernel)
+
+
+
+LEVELS = {**STALL, "learner.stall_levels": 6}  # stalled for 1, 2, ... 6 s and more (a dwell counter)
+
+
+def _stalls_aliased_model(cfg, dither, passages: int = 20):
+    """The learned model of a dither at rest whose cells stalled swings also pass through: the
+    dither's own transitions (a greedy run from 3 deg for 30 s, merged as the learner merges it);
+    the other action's, to the same successors, tried there in training before the stall and in
+    short stalls (stalled for 1.5 s: an episode's start, +-20 deg, has 5 % of E_d); and in those short
+    stalls, for each action, ``passages`` escapes into a good state G (G absorbing, reward 0), the
+    swings that stayed below 10 % of E_d for 1.5 s and then grew.  With one stall bit the short
+    stalls are the dither's own stalled states; with stall levels they are the first level only."""
+    ns = n_states(cfg)
+    E = encoder_array(cfg)
+    d, dm = int(E[E_D]), int(E[E_DMEM])
+    model = TabularModel(ns, 2, slots=8)
+    (s, a, s2, r), _ = decision_log(dither, cfg, 3.0, 30.0)
+    model.merge(s, a, s2, r, len(s), ns - 1, True)
+    visited = sorted(set(s.tolist()))
+    stalled = [x for x in visited if x % d >= dm]
+    swing = stall_digit(int(1.5 * E[E_STALL]), E)  # the stall digit of a swing stalled for 1.5 s
+
+    def short(x):  # the same cell, elbow cell and memory, in a short stall (if stalled)
+        return x if x % d < dm else x - x % d + x % dm + swing
+
+    good = ns - 2
+    ps, pa, ps2, pr = [short(x) for x in s], list(1 - a), [short(x) for x in s2], list(r)
+    for x in sorted({short(x) for x in stalled}):
+        for act in (0, 1):
+            k = passages + (2 if act == dither[x] else 0)
+            ps += [x] * k
+            pa += [act] * k
+            ps2 += [good] * k
+            pr += [-50.0] * k
+    ps += [good, good]
+    pa += [0, 1]
+    ps2 += [good, good]
+    pr += [0.0, 0.0]
+    model.merge(np.array(ps), np.array(pa), np.array(ps2), np.array(pr), len(ps), ns - 1, True)
+    model.policy[:] = dither
+    return model, set(visited), set(stalled)
+
+
+def test_with_one_stall_bit_stalled_swings_keep_the_dither_a_fixed_point():
+    """The aliasing that is left with the bit: the escapes of swings that stalled for a while are in
+    the dither's stalled states, so the greedy policy keeps the dither there and stays at rest."""
+    cfg = load_preset("ico-physical", STALL)
+    dither = dither_policy(cfg)
+    model, visited, stalled = _stalls_aliased_model(cfg, dither)
+    assert stalled
+    _learn(model, cfg)
+    assert all(model.policy[x] == dither[x] for x in visited)
+    (s, _a, _s2, _r), energy = decision_log(model.policy, cfg, 3.0, 60.0)
+    assert energy.max() < 0.1 * cfg.target_value and set(s.tolist()) <= visited
+
+
+def test_stall_levels_leave_the_dither():
+    """With the stalled memory split by the time stalled, a dither that lasts 6 s goes on in states
+    of the last level, which the short stalls (first level) do not reach: there the model holds the
+    dither alone, the other action wins, and the run leaves the cycle."""
+    cfg = load_preset("ico-physical", LEVELS)
+    E = encoder_array(cfg)
+    dither = dither_policy(cfg)
+    model, visited, stalled = _stalls_aliased_model(cfg, dither)
+    level = {x: (x % int(E[E_D])) // int(E[E_DMEM]) for x in stalled}
+    assert set(level.values()) == {1, 2, 3, 4, 5, 6}
+    _learn(model, cfg)
+    assert all(model.policy[x] == dither[x] for x in stalled if level[x] == 1)  # aliased: kept
+    assert any(model.policy[x] != dither[x] for x in stalled if level[x] == 6)
+    (s, _a, _s2, _r), _energy = decision_log(model.policy, cfg, 3.0, 60.0)
+    assert not set(s[100:].tolist()) <= visited
+
+
+def test_stall_levels_digits_and_bad_values():
+    cfg = load_preset("ico-physical", {**STALL, "learner.stall_levels": 3})
+    E = encoder_array(cfg)
+    dm, k = int(E[E_DMEM]), int(E[E_STALL])
+    assert n_states(cfg) == 4 * 34560 + 1 and n_states(load_preset("ico-physical", LEVELS)) == 7 * 34560 + 1
+    assert [stall_digit(x, E) // dm for x in (0, k - 1, k, 2 * k - 1, 2 * k, 3 * k, 10 * k)] == [0, 0, 1, 1, 2, 3, 3]
+    one = encoder_array(load_preset("ico-physical", STALL))
+    assert [stall_digit(x, one) // dm for x in (k - 1, k, 10 * k)] == [0, 1, 1]
+    for bad in ({"learner.stall_levels": 3}, {"learner.stall_explore_restarts": True}):
+        with pytest.raises(ConfigError, match="needs the stall bit on"):
+            load_preset("ico-physical", bad)
+    with pytest.raises(ConfigError, match="learner.stall_levels"):
+        load_preset("ico-physical", {**STALL, "learner.stall_levels": 0})
+
+
+def test_an_exploratory_decision_restarts_the_stall_count():
+    """learner.stall_explore_restarts: exploring at every decision (epsilon 1) from near rest, the
+    compiled loop and the Python agent never stall; without it both do."""
+    for restarts in (False, True):
+        cfg = load_preset("ico-physical", {**STALL, "learner.stall_explore_restarts": restarts,
+                                           "run.episodes": 1, "run.episode_seconds": 20.0,
+                                           "learner.epsilon": 1.0, "task.start_theta_deg": 1.0})
+        E = encoder_array(cfg)
+        res = train_batch(cfg, [0])[0]
+        kernel = np.flatnonzero(res.model.nsa.reshape(-1, 2).sum(axis=1))
+        ag = Agent(np.zeros(n_states(cfg), dtype=np.int64), E, 2, epsilon=1.0)
+        rng = np.random.default_rng(0)
+        agent = []
+        for _ in range(2000):
+            if ag.due:
+                agent.append(ag.state(0, math.pi))
+            ag.decide(agent[-1], rng)
+            ag.saw(0.0)
+        for states in (kernel, np.array(agent)):
+            assert np.any(states % int(E[E_D]) >= int(E[E_DMEM])) != restarts

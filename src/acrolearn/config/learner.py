@@ -6,7 +6,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from acrolearn.config.domains import Limit, choice, integer, real, validate
+from acrolearn.config.domains import Limit, choice, flag, integer, real, validate
+from acrolearn.config.errors import fail
 
 __all__ = ["LearnerParams", "MAX_POLICY_ITERATIONS"]
 
@@ -38,7 +39,12 @@ class LearnerParams:
     action, so the random stream is the same with and without it.  stall_seconds T > 0 adds a
     stall bit to the memory: on while the task energy E has stayed below stall_energy * E_d
     (rotation: of theta_d,target^2 / 2) for the last T seconds, which tells an energy-neutral
-    dither near rest from a passage through the same cells (0: off).
+    dither near rest from a passage through the same cells (0: off).  stall_levels K > 1 splits
+    the stalled memory into K values by the time stalled (a dwell counter): level j from (j+1) T
+    to (j+2) T, j = 0 ... K-1 (the last one open).
+    stall_explore_restarts: an exploratory decision (and each repeat of one) restarts the stall
+    count, so that an escape that exploration caused is not learned as the greedy action's in a
+    stalled state.
     """
 
     gamma: float = real(0.999, gt=0, lt=1)
@@ -59,9 +65,20 @@ class LearnerParams:
     # energy has stayed below stall_energy * E_d for the last stall_seconds (0: off, the paper's state)
     stall_seconds: float = real(0.0, ge=0, le=100, note="(0: off)", since="0.2")
     stall_energy: float = real(0.1, gt=0, le=1, note="(a fraction of E_d)", since="0.2")
+    # ---- never stuck at rest, the stall's refinements (docs/general-learner.md, "Never stuck at
+    # rest"), all off by default: stall_levels splits the stalled memory by the time stalled, in
+    # steps of stall_seconds (1: the single stall bit)
+    stall_levels: int = integer(1, ge=1, le=16, note="(1: one stall bit)", since="0.3")
+    # an exploratory decision restarts the stall count: stalled states then hold only what the
+    # greedy policy does after stall_seconds without exploration (false: exploration counts too)
+    stall_explore_restarts: bool = flag(False, since="0.3")
 
     def __post_init__(self):
         validate(self, "learner")
+        if self.stall_levels > 1 and self.stall_seconds == 0.0:
+            fail("learner.stall_levels", f"{self.stall_levels} needs the stall bit on (learner.stall_seconds > 0)")
+        if self.stall_explore_restarts and self.stall_seconds == 0.0:
+            fail("learner.stall_explore_restarts", "true needs the stall bit on (learner.stall_seconds > 0)")
 
     @property
     def is_paper_learner(self) -> bool:

@@ -278,7 +278,7 @@ class Config:
         included; the grid's :attr:`GridParams.grid_states` for the paper's learner."""
         le = self.learner
         d = {"none": 1, "direction": 2, "last_action": len(self.actuator.actions)}[le.elbow_memory]
-        d *= 2 if le.stall_seconds > 0 else 1  # the stall bit
+        d *= 1 + le.stall_levels if le.stall_seconds > 0 else 1  # the stall bit or levels
         return (self.grid.grid_states - 1) * le.elbow_cells * d + 1
 
     @property

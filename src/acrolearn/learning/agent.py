@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from acrolearn.mdp.encoding import E_HOLD, E_REPEAT, encode, memory_after, stall_after, stall_digit
+from acrolearn.mdp.encoding import E_HOLD, E_REPEAT, E_STALL_X, encode, memory_after, stall_after, stall_digit
 
 GREEDY, EXPLORE, REPEAT = "greedy", "explore", "repeat"
 
@@ -98,6 +98,8 @@ class Agent:
                 else:
                     self.a = int(self.policy[s])
                     self.kind = GREEDY
+                if self.kind != GREEDY and self.E[E_STALL_X] > 0:  # learner.stall_explore_restarts
+                    self.low = 0
             self.decisions += 1
             self.left = self.hold
         self.left -= 1

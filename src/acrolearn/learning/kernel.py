@@ -33,6 +33,7 @@ from acrolearn.mdp.encoding import (
     E_HOLD,
     E_REPEAT,
     E_STALL,
+    E_STALL_X,
     encode,
     encoded_states,
     encoder_array,
@@ -141,8 +142,9 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
     At = (A[0], A[1], A[2], A[3], A[4], A[5], A[6], A[7], A[8])
     Gt = (G[0], G[1], G[2], G[3], G[4], G[5])
     Tt = (T[0], T[1], T[2], T[3], T[4], T[5], T[6])
-    Et = (E[0], E[1], E[2], E[3], E[4], E[5], E[6], E[7], E[8], E[9], E[10], E[11])
+    Et = (E[0], E[1], E[2], E[3], E[4], E[5], E[6], E[7], E[8], E[9], E[10], E[11], E[12], E[13])
     stall = E[E_STALL] > 0
+    explore_restarts = stall and E[E_STALL_X] > 0  # an exploratory decision restarts the stall count
     u = np.empty(B)
     w = np.empty(B)
     c = np.empty(B)
@@ -259,6 +261,7 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
                         bits = x >> sh
                     r_u = float(bits) * _U32
                     se = encode(s[b], u[b], mem[b] + stall_digit(low[b], Et), Et)
+                    explored = True
                     if rep[b] > 0:  # an exploratory action that lasts several decisions
                         ai = cur_a[b]
                         rep[b] -= 1
@@ -273,6 +276,9 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
                         stats[b, ST_EXPLORED] += 1.0
                     else:
                         ai = policies[b, se]
+                        explored = False
+                    if explore_restarts and explored:
+                        low[b] = 0
                     cur_a[b] = ai
                     tr_s[b] = se
                     tr_r[b] = 0.0

@@ -10,7 +10,9 @@ last action (n_actions values)::
 
 With N = 1 and no memory (D = 1) this is the paper's s = g, terminal = n_grid.  With a stall
 bit (``learner.stall_seconds`` > 0) the memory m has 2 D values: m + D while the task energy has
-stayed below ``stall_energy`` * E_d for the last stall_seconds (:func:`stall_after`, :func:`stall_digit`).
+stayed below ``stall_energy`` * E_d for the last stall_seconds (:func:`stall_after`, :func:`stall_digit`);
+with K stall levels (``learner.stall_levels``, the time stalled) (1 + K) D values, m + (1 + j) D at
+stall level j.
 """
 
 from __future__ import annotations
@@ -32,8 +34,10 @@ E_UMAX = 7  # rad
 E_REPEAT = 8  # decisions an exploratory action lasts: 1 ... this, uniformly
 E_STALL = 9  # control steps of low energy after which the stall bit is on (0: no stall bit)
 E_STALL_E = 10  # the low-energy threshold: stall_energy * E_d
-E_DMEM = 11  # values of the elbow memory alone (E_D = 2 E_DMEM with the stall bit)
-ENC_SIZE = 12
+E_DMEM = 11  # values of the elbow memory alone (E_D = (1 + K) E_DMEM with the stall bit or K levels)
+E_STALL_K = 12  # stall levels K (1: one stall bit)
+E_STALL_X = 13  # 1: an exploratory decision restarts the stall count (learner.stall_explore_restarts)
+ENC_SIZE = 14
 
 MEM_NONE = 0
 MEM_DIRECTION = 1
@@ -51,7 +55,7 @@ def encoder_array(cfg: Config) -> np.ndarray:
     out = np.empty(ENC_SIZE)
     out[E_N] = le.elbow_cells
     out[E_MEM] = mem
-    out[E_D] = 2 * d if stall > 0 else d
+    out[E_D] = (1 + le.stall_levels) * d if stall > 0 else d
     out[E_HOLD] = le.hold_steps
     out[E_NGRID] = n_grid
     out[E_TERM] = n_grid * le.elbow_cells * out[E_D]
@@ -62,6 +66,8 @@ def encoder_array(cfg: Config) -> np.ndarray:
     e_d = cfg.target_value if cfg.task.kind == "energy" else 0.5 * cfg.target_value**2
     out[E_STALL_E] = le.stall_energy * e_d
     out[E_DMEM] = d
+    out[E_STALL_K] = le.stall_levels
+    out[E_STALL_X] = 1.0 if le.stall_explore_restarts else 0.0
     return out
 
 
@@ -120,9 +126,11 @@ def stall_after(low, e, E):
 
 @njit
 def stall_digit(low, E):
-    """The stall bit's part of the memory: the memory's values D when the energy has stayed low
-    for ``E[E_STALL]`` control steps (the stall bit on), else 0 (always 0 without a stall bit)."""
+    """The stall bit's part of the memory: 0 unless the energy has stayed low for k = ``E[E_STALL]``
+    control steps (always 0 without a stall bit), then the memory's values D times 1 + j, j the
+    stall level: 0 with one stall bit, with K = ``E[E_STALL_K]`` > 1 levels low // k - 1, at most K - 1."""
     k = E[E_STALL]
-    if k > 0 and low >= k:
-        return int(E[E_DMEM])
-    return 0
+    if k <= 0 or low < k:
+        return 0
+    j = min(int(low // k) - 1, int(E[E_STALL_K]) - 1)
+    return int(E[E_DMEM]) * (1 + j)

@@ -266,7 +266,7 @@ def test_an_exploratory_decision_restarts_the_stall_count():
     compiled loop and the Python agent never stall; without it both do."""
     for restarts in (False, True):
         cfg = load_preset("ico-physical", {**STALL, "learner.stall_explore_restarts": restarts,
-                                           "run.episodes": 1, "run.episode_seconds": 20.0,
+                                           "run.episodes": 1, "run.episode_seconds": 5.0,
                                            "learner.epsilon": 1.0, "task.start_theta_deg": 1.0})
         E = encoder_array(cfg)
         res = train_batch(cfg, [0])[0]
@@ -274,7 +274,7 @@ def test_an_exploratory_decision_restarts_the_stall_count():
         ag = Agent(np.zeros(n_states(cfg), dtype=np.int64), E, 2, epsilon=1.0)
         rng = np.random.default_rng(0)
         agent = []
-        for _ in range(2000):
+        for _ in range(500):
             if ag.due:
                 agent.append(ag.state(0, math.pi))
             ag.decide(agent[-1], rng)

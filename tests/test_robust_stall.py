@@ -98,7 +98,15 @@ def _aliased_model(cfg, dither, passages: int = 20):
     # the other action, tried there too in training, led to the same cells near rest ...
     off = np.isin(s, bit_off)
     ps, pa, ps2, pr = list(s[off]), list(1 - a[off]), list(s2[off]), list(r[off])
-    for x in bit_off:  # ... and both actions to the passages' escapes
+    _merge_escapes(model, dither, (ps, pa, ps2, pr), bit_off, good, passages)  # ... and both to the escapes
+    return model, set(s.tolist())
+
+
+def _merge_escapes(model, dither, log, states, good, passages):
+    """Merge ``log`` (lists s, a, s', r) with, from each of ``states`` and for each action,
+    ``passages`` escapes into the absorbing good state ``good`` (the dither's action 2 more)."""
+    ps, pa, ps2, pr = log
+    for x in states:
         for act in (0, 1):
             k = passages + (2 if act == dither[x] else 0)
             ps += [x] * k
@@ -109,9 +117,8 @@ def _aliased_model(cfg, dither, passages: int = 20):
     pa += [0, 1]
     ps2 += [good, good]
     pr += [0.0, 0.0]
-    model.merge(np.array(ps), np.array(pa), np.array(ps2), np.array(pr), len(ps), ns - 1, True)
+    model.merge(np.array(ps), np.array(pa), np.array(ps2), np.array(pr), len(ps), model.policy.size - 1, True)
     model.policy[:] = dither
-    return model, set(s.tolist())
 
 
 def _learn(model, cfg):
@@ -198,21 +205,8 @@ def _stalls_aliased_model(cfg, dither, passages: int = 20):
     def short(x):  # the same cell, elbow cell and memory, in a short stall (if stalled)
         return x if x % d < dm else x - x % d + x % dm + swing
 
-    good = ns - 2
-    ps, pa, ps2, pr = [short(x) for x in s], list(1 - a), [short(x) for x in s2], list(r)
-    for x in sorted({short(x) for x in stalled}):
-        for act in (0, 1):
-            k = passages + (2 if act == dither[x] else 0)
-            ps += [x] * k
-            pa += [act] * k
-            ps2 += [good] * k
-            pr += [-50.0] * k
-    ps += [good, good]
-    pa += [0, 1]
-    ps2 += [good, good]
-    pr += [0.0, 0.0]
-    model.merge(np.array(ps), np.array(pa), np.array(ps2), np.array(pr), len(ps), ns - 1, True)
-    model.policy[:] = dither
+    other = ([short(x) for x in s], list(1 - a), [short(x) for x in s2], list(r))
+    _merge_escapes(model, dither, other, sorted({short(x) for x in stalled}), ns - 2, passages)
     return model, set(visited), set(stalled)
 
 

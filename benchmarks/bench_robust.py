@@ -10,6 +10,13 @@ to h >= 0.9 H_d, "--" where it does not swing up within 60 s, and the count of t
 ``sweep``: :func:`acrolearn.experiments.robustness.run` for the given learners (every run) and
 the energy-pumping law and pumping + sliding mode, at lengths shorter than the CLI's defaults,
 printed with the interval, the worst run and the swing-up share; the uptime load is printed.
+``tradeoff``: from sweep results (``sweep --out``), each learner's nominal score against its worst
+case (the lowest mean over every level of every perturbation swept, the combination included),
+with their intervals, worst runs and the learner options that differ from the base preset's;
+written as JSON (benchmarks/results/robust-tradeoff.json) and printed as a Markdown table.
+
+    python benchmarks/bench_robust.py tradeoff --out benchmarks/results/robust-tradeoff.json \
+        SWEEP.json [SWEEP.json ...]
 """
 
 from __future__ import annotations
@@ -51,10 +58,12 @@ def sweep(args):
     from acrolearn.experiments.robustness import load_policies, run
 
     ctrls = {}
+    options = {}
     for spec in args.learners:
         label, path = spec.split("=", 1)
         pols, cfg = load_policies(path)
         ctrls[label] = ("learned", pols, cfg)
+        options[label] = cfg.to_dict()["learner"]
     if not args.no_classical:
         phys = load_preset("ico", {"actuator.model": "physical"})
         g = load_gains("physical", target="ico")
@@ -72,9 +81,56 @@ def sweep(args):
                                            f"{s['worst_run']:.3f} up {s['swing_up']:.0%}" for k, s in levels.items()))
     print(f"wall {wall:.0f} s, load {os.getloadavg()}")
     if args.out:
+        from acrolearn.provenance import provenance
+
         res.pop("rows")
         with open(args.out, "w") as f:
-            json.dump({**res, "wall_seconds": wall, "load": os.getloadavg()}, f, indent=1)
+            json.dump({**provenance(), **res, "learner_options": options, "wall_seconds": wall,
+                       "load": os.getloadavg()}, f, indent=1)
+
+
+def tradeoff(args):
+    """Nominal score against the worst level's, per learner of the sweep results ``args.sweeps``."""
+    from acrolearn.config.learner import LearnerParams
+    from acrolearn.provenance import provenance
+
+    base = LearnerParams().__dict__
+    merged: dict = {}  # label -> what its sweep files say (a sweep run one perturbation at a time merges)
+    for path in args.sweeps:
+        with open(path) as f:
+            res = json.load(f)
+        for label, per in res["summary"].items():
+            m = merged.setdefault(label, {"per": {}, "sweeps": [], "wall_seconds": 0.0, "load": [],
+                                          "options": res.get("learner_options", {}).get(label, {}),
+                                          "lengths": (res["seconds"], res["last_seconds"], res["random_starts"])})
+            if m["lengths"] != (res["seconds"], res["last_seconds"], res["random_starts"]):
+                raise SystemExit(f"{path}: {label} was swept at other lengths than in {m['sweeps'][0]}")
+            m["per"].update(per)
+            m["sweeps"].append(os.path.basename(path))
+            m["wall_seconds"] += res.get("wall_seconds") or 0.0
+            m["load"].append(res.get("load"))
+    rows = []
+    for label, m in merged.items():
+        levels = [(p, k, s) for p, lv in m["per"].items() for k, s in lv.items()]
+        nominal = next(s for p, k, s in levels if k == "nominal")
+        p, k, worst = min(levels, key=lambda x: x[2]["mean"])
+        seconds, last, seeds = m["lengths"]
+        rows.append({"learner": label, "sweeps": m["sweeps"],
+                     "options": {o: v for o, v in m["options"].items() if base.get(o) != v},
+                     "nominal": nominal, "worst_case": {"perturbation": p, "level": k, **worst},
+                     "levels": {f"{p} {k}": s for p, k, s in levels},
+                     "seconds": seconds, "last_seconds": last, "random_starts": seeds,
+                     "wall_seconds": m["wall_seconds"], "load": m["load"]})
+    print("| learner | nominal [95 %], worst run | worst level | its score [95 %], worst run |")
+    print("|---|---|---|---|")
+    for r in rows:
+        n, w = r["nominal"], r["worst_case"]
+        print(f"| {r['learner']} | {n['mean']:.2f} [{n['ci_low']:.2f}, {n['ci_high']:.2f}], {n['worst_run']:.2f} "
+              f"| {w['perturbation']} {w['level']} | {w['mean']:.2f} [{w['ci_low']:.2f}, {w['ci_high']:.2f}], "
+              f"{w['worst_run']:.2f} |")
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump({**provenance(), "rows": rows}, f, indent=1)
 
 
 def main():
@@ -91,10 +147,15 @@ def main():
     sw.add_argument("--perturbation", action="append")
     sw.add_argument("--workers", type=int, default=2)
     sw.add_argument("--no-classical", action="store_true", help="the learners only")
+    tr = sub.add_parser("tradeoff")
+    tr.add_argument("sweeps", nargs="+", help="SWEEP.json written by sweep --out")
+    tr.add_argument("--out")
     args = ap.parse_args()
     print(f"load {os.getloadavg()}")
     if args.cmd == "starts":
         starts(args.folders)
+    elif args.cmd == "tradeoff":
+        tradeoff(args)
     else:
         sweep(args)
 

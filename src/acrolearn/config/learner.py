@@ -7,10 +7,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from acrolearn.config.domains import Limit, choice, integer, real, validate
+from acrolearn.config.errors import fail
 
-__all__ = ["LearnerParams", "MAX_POLICY_ITERATIONS"]
+__all__ = ["LearnerParams", "MAX_POLICY_ITERATIONS", "MAX_DELAY_STEPS", "check_random_delay"]
 
 MAX_POLICY_ITERATIONS = Limit(1_000_000, "MAX_POLICY_ITERATIONS")
+MAX_DELAY_STEPS = Limit(16, "MAX_DELAY_STEPS, the kernel's delay buffer")
 
 
 @dataclass(frozen=True)
@@ -59,9 +61,27 @@ class LearnerParams:
     # energy has stayed below stall_energy * E_d for the last stall_seconds (0: off, the paper's state)
     stall_seconds: float = real(0.0, ge=0, le=100, note="(0: off)", since="0.2")
     stall_energy: float = real(0.1, gt=0, le=1, note="(a fraction of E_d)", since="0.2")
+    # ---- domain randomisation (docs/general-learner.md, "Robust training"): per training episode
+    # each run draws its plant and servo from these ranges (all off by default: the nominal plant);
+    # the draws come from a stream of their own (acrolearn.learning.domain), the paper's is untouched
+    random_m2: float = real(0.0, ge=0, lt=1, note="(m2 x U(1 - r, 1 + r); 0: off)", since="0.3")
+    random_d1_min: float = real(1.0, ge=0, le=100, note="(d1 x U(min, max); 1, 1: off)", since="0.3")
+    random_d1_max: float = real(1.0, ge=0, le=100, note="(d1 x U(min, max); 1, 1: off)", since="0.3")
+    random_servo: float = real(0.0, ge=0, lt=1, note="(servo_speed x U(1 - r, 1 + r); 0: off)", since="0.3")
+    random_delay_ms: float = real(0.0, ge=0, le=1000, note="(actuation delay of 0 ... this, whole control "
+                                  "steps, uniform; 0: off)", since="0.3")
 
     def __post_init__(self):
         validate(self, "learner")
+        if self.random_d1_min > self.random_d1_max:
+            fail("learner.random_d1_min", f"must be <= random_d1_max = {self.random_d1_max:g}, "
+                 f"got {self.random_d1_min:g}")
+
+    @property
+    def randomized(self) -> bool:
+        """True when a training episode draws its plant or servo (domain randomisation)."""
+        return (self.random_m2 > 0 or self.random_servo > 0 or self.random_delay_ms > 0
+                or (self.random_d1_min, self.random_d1_max) != (1.0, 1.0))
 
     @property
     def is_paper_learner(self) -> bool:
@@ -72,3 +92,13 @@ class LearnerParams:
     def epsilon_at(self, episode: int) -> float:
         """Exploration probability in episode ``episode`` (0-based)."""
         return self.epsilon / (1.0 + self.epsilon_decay * episode)
+
+
+def check_random_delay(le: LearnerParams, dt: float) -> int:
+    """The largest training delay in control steps of ``dt`` (``learner.random_delay_ms``); refused
+    (one line) above :data:`MAX_DELAY_STEPS`."""
+    n = int(round(le.random_delay_ms / 1000.0 / dt))
+    if n > MAX_DELAY_STEPS:
+        fail("learner.random_delay_ms", f"must be at most {MAX_DELAY_STEPS} control steps ({MAX_DELAY_STEPS!r}) "
+             f"= {MAX_DELAY_STEPS * dt * 1000:g} ms at dt = {dt:g} s, got {le.random_delay_ms:g}")
+    return n

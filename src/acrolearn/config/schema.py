@@ -28,7 +28,7 @@ from acrolearn.config.domains import (
     validate,
 )
 from acrolearn.config.errors import ConfigError, fail
-from acrolearn.config.learner import LearnerParams
+from acrolearn.config.learner import LearnerParams, check_random_delay
 from acrolearn.config.overrides import apply_overrides
 from acrolearn.config.plants import PLANT_KINDS, PlantParams, SimPlant
 
@@ -261,6 +261,7 @@ class Config:
 
     def __post_init__(self):
         validate(self, "config")
+        check_random_delay(self.learner, self.run.dt)
         ns = self.encoded_states
         need = model_bytes(ns, len(self.actuator.actions), self.learner.successor_slots)
         if ns > MAX_STATES or need > MAX_MODEL_BYTES:

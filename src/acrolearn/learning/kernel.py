@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from acrolearn._jit import njit
+from acrolearn.config.learner import MAX_DELAY_STEPS
 from acrolearn.config.schema import Config
 from acrolearn.dynamics.actuators import (
     AMAX,
@@ -58,7 +59,12 @@ ST_SUM_E_AFTER = 10
 STATS_SIZE = 11
 
 REC_FIELDS = ("t", "theta", "theta_d", "u", "energy", "reward")
-STATE_SIZE = 13  # columns of the per-run state that run_steps reads and writes
+# the per-run state's columns past the first 13: the actuation delay d in control steps (0: none,
+# domain randomisation, acrolearn.learning.domain) and its ring of the d setpoints in flight
+S_DELAY = 13
+S_DELAY_BUF = 14
+MAX_DELAY = int(MAX_DELAY_STEPS)
+STATE_SIZE = S_DELAY_BUF + MAX_DELAY  # columns of the per-run state that run_steps reads and writes
 CHUNK = 4096  # steps per piece of an episode (a multiple of 256, see run_steps)
 _U32 = 2.0**-32
 
@@ -90,8 +96,11 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
     Run b acts greedily on ``policies[b]`` except with probability ``eps``.  ``states[b]`` =
     [theta, theta_d, u, u_d, setpoint, elbow memory, action, steps left of the decision,
     and the decision in flight: its state, reward so far, discount; the exploratory repeats
-    left, the stall count of :func:`acrolearn.mdp.encoding.stall_after`] is read and written
-    back (``STATE_SIZE`` columns).  The learner's state is the encoded state
+    left, the stall count of :func:`acrolearn.mdp.encoding.stall_after`, the actuation delay d
+    in control steps and the d setpoints in flight] is read and written back (``STATE_SIZE``
+    columns).  With d > 0 the setpoint that step t's action gives (from the servo's current
+    one) reaches the servo at step t + d, as :class:`acrolearn.experiments.robustness.Perturbed`
+    delays a controller's commands.  The learner's state is the encoded state
     (:func:`acrolearn.mdp.encoding.encode` with ``E``: the grid cell and, for the general
     learner, the elbow cell and memory).  A decision is held for ``E[E_HOLD]`` control
     steps; one transition is logged per decision, with the ``gamma``-discounted sum of
@@ -162,6 +171,8 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
     tr_d = np.empty(B)
     rep = np.empty(B, dtype=np.int64)
     low = np.empty(B, dtype=np.int64)  # control steps of low energy (the stall bit's count)
+    dl = np.empty(B, dtype=np.int64)  # the actuation delay [control steps]
+    dq = np.empty((B, MAX_DELAY))  # its setpoints in flight: step t's leaves and enters at t % d
     for b in range(B):
         X[b] = states[b, 0]
         X[I_OM + b] = states[b, 1]
@@ -176,6 +187,9 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
         tr_d[b] = states[b, 10]
         rep[b] = int(states[b, 11])
         low[b] = int(states[b, 12])
+        dl[b] = int(states[b, S_DELAY])
+        for k in range(dl[b]):
+            dq[b, k] = states[b, S_DELAY_BUF + k]
         s[b] = state_index(X[b], X[I_OM + b], Gt)
         max_e[b] = stats[b, ST_MAX_E]
         ntr[b] = 0
@@ -281,6 +295,11 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
                 ai = cur_a[b]
                 left[b] -= 1
                 cb = apply_action(actions[ai], c[b], At)
+                if dl[b] > 0:  # the setpoint commanded d steps ago arrives now
+                    k = t % dl[b]
+                    cq = dq[b, k]
+                    dq[b, k] = cb
+                    cb = cq
                 c[b] = cb
                 e = cb - u[b]
                 a_e = abs(e)
@@ -322,6 +341,8 @@ def run_steps(P, A, G, T, actions, policies, eps, states, raw, t0, t1,
         states[b, 10] = tr_d[b]
         states[b, 11] = rep[b]
         states[b, 12] = low[b]
+        for k in range(dl[b]):
+            states[b, S_DELAY_BUF + k] = dq[b, k]
     return nrec
 
 

@@ -21,6 +21,7 @@ import numpy as np
 from acrolearn._parallel import default_workers  # the one worker count (also imported from here)
 from acrolearn.config.schema import Config
 from acrolearn.dynamics.actuators import USTART
+from acrolearn.learning.domain import DRAW_COLUMNS, Domains
 from acrolearn.learning.kernel import (
     CHUNK,
     REC_FIELDS,
@@ -121,6 +122,10 @@ def train_batch(cfg: Config, runs: list[int], progress=None) -> list[RunResult]:
     merge_t = np.zeros(B)
     pi_t = np.zeros(B)
     n_after = max(n_steps - int(c.T[AFTER_STEP]), 0)
+    dom = Domains(cfg, runs)  # domain randomisation (off: the nominal plant, one kernel call per piece)
+    if dom.on:
+        for col in cols:
+            col.update({k: np.zeros(E) for k in DRAW_COLUMNS})
     nb = n_steps - n_after
 
     def merge_piece(logs_k, n, nxt):
@@ -139,6 +144,10 @@ def train_batch(cfg: Config, runs: list[int], progress=None) -> list[RunResult]:
             states[b] = 0.0
             states[b, :5] = (wrap_angle(th0), 0.0, c.A[USTART], 0.0, c.A[USTART])
             states[b, 10] = 1.0
+        if dom.on:
+            for b, d in enumerate(dom.start_episode(states)):
+                for k, v in zip(DRAW_COLUMNS, (d.m2, d.d1, d.servo_speed, d.delay_steps), strict=True):
+                    cols[b][k][ep] = v
         stats[:] = 0.0
         stats[:, ST_MAX_E] = -1e300
         rec_on = (ep + 1) in record
@@ -155,9 +164,13 @@ def train_batch(cfg: Config, runs: list[int], progress=None) -> list[RunResult]:
                 raw[b, :nr] = rng.bit_generator.random_raw(nr)
             cur = logs[k % 2]
             n_cur = ntr[k % 2]
-            nrec = run_steps(c.P, c.A, c.G, c.T, c.actions, policies, eps, states, raw, p0, p1,
-                             *cur, rec_every if rec_on else 0, rec_buf if rec_on else empty_rec, nrec, stats,
-                             c.E, le.gamma, n_steps, n_cur)
+            if dom.on:
+                nrec = dom.run_steps(c, policies, eps, states, raw, p0, p1, cur, rec_every if rec_on else 0,
+                                     rec_buf if rec_on else empty_rec, nrec, stats, le.gamma, n_steps, n_cur)
+            else:
+                nrec = run_steps(c.P, c.A, c.G, c.T, c.actions, policies, eps, states, raw, p0, p1,
+                                 *cur, rec_every if rec_on else 0, rec_buf if rec_on else empty_rec, nrec, stats,
+                                 c.E, le.gamma, n_steps, n_cur)
             ep_kern += time.perf_counter() - tk
             if pending is not None:
                 ep_merge += merge_piece(pending[0], pending[1], cur[0][:, 0])

@@ -39,6 +39,11 @@ class LearnerParams:
     stall bit to the memory: on while the task energy E has stayed below stall_energy * E_d
     (rotation: of theta_d,target^2 / 2) for the last T seconds, which tells an energy-neutral
     dither near rest from a passage through the same cells (0: off).
+
+    Adaptation: forget_episodes tau > 0 makes the counts forget with the time constant tau
+    episodes (after each episode every count and reward sum is multiplied by exp(-1/tau));
+    P and R are ratios of counts, so they follow the recent episodes while a row that sees
+    no new data keeps its estimate (0: off, the counts of the paper).
     """
 
     gamma: float = real(0.999, gt=0, lt=1)
@@ -59,6 +64,11 @@ class LearnerParams:
     # energy has stayed below stall_energy * E_d for the last stall_seconds (0: off, the paper's state)
     stall_seconds: float = real(0.0, ge=0, le=100, note="(0: off)", since="0.2")
     stall_energy: float = real(0.1, gt=0, le=1, note="(a fraction of E_d)", since="0.2")
+    # -- adaptation (docs/general-learner.md, "Adaptation"): counts that forget.  After every episode
+    # the counts N(s, a, s'), N(s, a) and the reward sums are multiplied by exp(-1 / forget_episodes),
+    # so an episode k episodes ago weighs exp(-k / forget_episodes) (0: off, the paper's counts)
+    forget_episodes: float = real(0.0, ge=0, le=1e6, note="(a time constant in episodes; 0: off, never forget)",
+                                  since="0.3")
 
     def __post_init__(self):
         validate(self, "learner")

@@ -39,6 +39,7 @@ from acrolearn.learning.banded import (  # noqa: F401 (band_lu ... _row_dot: re-
     bordered_subst,
     update_solve,
 )
+from acrolearn.learning.forgetting import FORGET_FLOOR, decay_counts
 from acrolearn.learning.greedy import improve_checked, improve_policy, q_values  # noqa: F401 (importable here)
 from acrolearn.learning.sparse import SparseEvaluation
 
@@ -173,9 +174,13 @@ ITERATIVE_CHUNK_SWEEPS = 32  # sweeps between improvements in iterative (modifie
 
 
 class TabularModel:
-    """Counts, values and policy of the paper's learner for ``n_states`` x ``n_actions``."""
+    """Counts, values and policy of the paper's learner for ``n_states`` x ``n_actions``.
 
-    def __init__(self, n_states: int, n_actions: int, slots: int = 8, order=None):
+    The counts are integers (``cnt`` int32, ``nsa`` int64), or with ``weighted`` float64
+    weights that :meth:`forget` can scale (``learner.forget_episodes``).
+    """
+
+    def __init__(self, n_states: int, n_actions: int, slots: int = 8, order=None, weighted: bool = False):
         self.n_states = int(n_states)
         self.n_actions = int(n_actions)
         # position of each state in the exact solver's band ordering; the state placed
@@ -193,9 +198,9 @@ class TabularModel:
         self._version = 0  # bumped whenever the counts change
         nsa = self.n_states * self.n_actions
         self.succ = np.full((nsa, slots), -1, dtype=np.int32)
-        self.cnt = np.zeros((nsa, slots), dtype=np.int32)
+        self.cnt = np.zeros((nsa, slots), dtype=np.float64 if weighted else np.int32)
         self.nk = np.zeros(nsa, dtype=np.int32)
-        self.nsa = np.zeros(nsa, dtype=np.int64)
+        self.nsa = np.zeros(nsa, dtype=np.float64 if weighted else np.int64)
         self.rsum = np.zeros(nsa, dtype=np.float64)
         self.v = np.zeros(self.n_states, dtype=np.float64)
         self.policy = np.zeros(self.n_states, dtype=np.int64)
@@ -220,6 +225,21 @@ class TabularModel:
             if i < 0:
                 return
             self.succ, self.cnt = _grow(self.succ, self.cnt, 2 * self.succ.shape[1])
+
+    @property
+    def weighted(self) -> bool:
+        """Float counts that :meth:`forget` can scale (else the paper's integer counts)."""
+        return self.cnt.dtype.kind == "f"
+
+    def forget(self, factor: float) -> int:
+        """Scale every count and reward sum by ``factor`` in (0, 1] (weighted counts only); rows
+        that fall below :data:`FORGET_FLOOR` become untried.  Returns the rows emptied."""
+        if not self.weighted:
+            raise ValueError("forget: the model has integer counts (build it with weighted=True)")
+        if not 0.0 < factor <= 1.0:
+            raise ValueError(f"forget: factor must be in (0, 1], got {factor}")
+        self._version += 1
+        return int(decay_counts(self.succ, self.cnt, self.nk, self.nsa, self.rsum, factor, FORGET_FLOOR))
 
     def q(self, gamma: float) -> np.ndarray:
         return q_values(self.succ, self.cnt, self.nk, self.nsa, self.rsum, self.v, gamma, self.n_actions, self._q)
@@ -366,9 +386,10 @@ class TabularModel:
     def from_arrays(cls, n_states: int, n_actions: int, arrs: dict, order=None) -> TabularModel:
         m = cls(n_states, n_actions, slots=1, order=order)
         m.succ = np.ascontiguousarray(arrs["succ"], dtype=np.int32)
-        m.cnt = np.ascontiguousarray(arrs["cnt"], dtype=np.int32)
+        weighted = np.asarray(arrs["cnt"]).dtype.kind == "f"  # forgetting counts stay float
+        m.cnt = np.ascontiguousarray(arrs["cnt"], dtype=np.float64 if weighted else np.int32)
         m.nk = np.ascontiguousarray(arrs["nk"], dtype=np.int32)
-        m.nsa = np.ascontiguousarray(arrs["nsa"], dtype=np.int64)
+        m.nsa = np.ascontiguousarray(arrs["nsa"], dtype=np.float64 if weighted else np.int64)
         m.rsum = np.ascontiguousarray(arrs["rsum"], dtype=np.float64)
         m.v = np.ascontiguousarray(arrs["v"], dtype=np.float64)
         m.policy = np.ascontiguousarray(arrs["policy"], dtype=np.int64)

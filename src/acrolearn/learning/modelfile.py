@@ -153,12 +153,14 @@ def _check_heads(heads, ns: int, na: int, bad):
     slots = shape[1] if len(shape) == 2 else -1
     if slots < 1 or slots > 1 << 20:
         bad(f"succ must have shape ({nsa}, slots), got {shape}")
-    want = {"succ": ((nsa, slots), "iu"), "cnt": ((nsa, slots), "iu"), "nk": ((nsa,), "iu"), "nsa": ((nsa,), "iu"),
+    # cnt and nsa are float weights where the counts forget (learner.forget_episodes)
+    want = {"succ": ((nsa, slots), "iu"), "cnt": ((nsa, slots), "iuf"), "nk": ((nsa,), "iu"), "nsa": ((nsa,), "iuf"),
             "rsum": ((nsa,), "f"), "v": ((ns,), "f"), "policy": ((ns,), "iu")}
     for k, (shp, kinds) in want.items():
         shape, dt = heads[k]
         if tuple(shape) != shp or dt.kind not in kinds or dt.itemsize > 8:
-            bad(f"{k} must be a {'float' if kinds == 'f' else 'integer'} array of shape {shp} for {ns} states x "
+            what = "float" if kinds == "f" else "count" if "f" in kinds else "integer"
+            bad(f"{k} must be a {what} array of shape {shp} for {ns} states x "
                 f"{na} actions, got {dt} {tuple(shape)}")
 
 
@@ -177,8 +179,9 @@ def _check_values(arrs, ns: int, na: int, bad):
     if nk.size and (nk.min() < 0 or nk.max() > slots):
         bad(f"nk must lie in 0..{slots} (the successor slots)")
     for k in ("cnt", "nk", "succ", "nsa"):
-        if arrs[k].size and arrs[k].max() > np.iinfo(np.int64 if k == "nsa" else np.int32).max:
+        if arrs[k].dtype.kind in "iu" and arrs[k].size and arrs[k].max() > np.iinfo(
+                np.int64 if k == "nsa" else np.int32).max:
             bad(f"{k} overflows its integer type")
-    for k in ("rsum", "v"):
+    for k in ("rsum", "v") + tuple(k for k in ("cnt", "nsa") if arrs[k].dtype.kind == "f"):
         if not np.all(np.isfinite(arrs[k])):
             bad(f"{k} holds a value that is not finite")

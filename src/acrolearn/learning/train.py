@@ -11,6 +11,7 @@ it and however many workers run.
 from __future__ import annotations
 
 import contextlib
+import copy
 import math
 import os
 import time
@@ -21,6 +22,7 @@ import numpy as np
 from acrolearn._parallel import default_workers  # the one worker count (also imported from here)
 from acrolearn.config.schema import Config
 from acrolearn.dynamics.actuators import USTART
+from acrolearn.learning.forgetting import forget_factor
 from acrolearn.learning.kernel import (
     CHUNK,
     REC_FIELDS,
@@ -64,6 +66,7 @@ class RunResult:
     merge_seconds: float = 0.0
     pi_seconds: float = 0.0
     steps: int = 0
+    rng_state: dict | None = None  # the run's generator after its last episode (training goes on from it)
 
     @property
     def steps_per_second(self) -> float:
@@ -80,11 +83,17 @@ def _recorded(cfg: Config) -> set[int]:
     return out
 
 
-def train_batch(cfg: Config, runs: list[int], progress=None) -> list[RunResult]:
+def train_batch(cfg: Config, runs: list[int], progress=None, resume: list[RunResult] | None = None
+                ) -> list[RunResult]:
     """Train the runs ``runs`` of ``cfg`` from scratch, stepped together in one process.
 
     Run r uses the generator ``np.random.default_rng(cfg.run.seed + r)`` and nothing else
     random, so its results do not depend on which runs share the batch.
+
+    ``resume``: one earlier result per run (all after the same number of episodes, E0): training
+    goes on from a copy of its model and generator on ``cfg`` (which may be another plant),
+    for ``cfg.run.episodes`` more episodes numbered E0 + 1 ...; the exploration schedule goes on
+    from episode E0.  Without a change, E0 + E episodes in two parts equal E0 + E in one.
     """
     t_start = time.perf_counter()
     runs = list(runs)
@@ -96,10 +105,18 @@ def train_batch(cfg: Config, runs: list[int], progress=None) -> list[RunResult]:
     le = cfg.learner
     # the exact solver's band ordering is the grid's; an encoded state space has no such band
     order = solver_order(cfg.grid.n_theta, cfg.grid.n_thetad) if c.n_states == cfg.grid.grid_states else None
-    models = [TabularModel(c.n_states, n_actions, le.successor_slots, order) for _ in runs]
+    forget = forget_factor(le.forget_episodes)  # counts that forget (learner.forget_episodes; 1: never)
+    e0 = 0
+    if resume is None:
+        models = [TabularModel(c.n_states, n_actions, le.successor_slots, order, weighted=forget < 1.0)
+                  for _ in runs]
+    else:
+        models, e0 = _resumed(resume, runs, rngs, c.n_states, n_actions, forget < 1.0)
     gamma_decision = le.gamma ** le.hold_steps  # one transition = hold_steps control steps
     ntr = [np.zeros(B, dtype=np.int64) for _ in range(2)]
     policies = np.zeros((B, c.n_states), dtype=np.int64)
+    for b, model in enumerate(models):  # the greedy policy of a resumed model (zeros from scratch)
+        policies[b] = model.policy
     # an episode runs in pieces of CHUNK steps, each merged into the counts after the next
     # one has run (two log buffers), so that the logs stay in the cache
     C = min(CHUNK, n_steps)
@@ -142,7 +159,7 @@ def train_batch(cfg: Config, runs: list[int], progress=None) -> list[RunResult]:
         stats[:] = 0.0
         stats[:, ST_MAX_E] = -1e300
         rec_on = (ep + 1) in record
-        eps = le.epsilon_at(ep)
+        eps = le.epsilon_at(e0 + ep)
         nrec = 0
         ep_kern = 0.0
         ep_merge = np.zeros(B)
@@ -168,6 +185,8 @@ def train_batch(cfg: Config, runs: list[int], progress=None) -> list[RunResult]:
             ta = time.perf_counter()
             if rec_on:
                 recordings[b][ep + 1] = rec_buf[b, :nrec].copy()
+            if forget < 1.0:
+                model.forget(forget)
             tb = time.perf_counter()
             pi = model.policy_iteration(gamma_decision, le.evaluation, le.tol, le.max_policy_iterations,
                                         exact_at_end=ep == E - 1)  # the values are kept after the last
@@ -177,7 +196,7 @@ def train_batch(cfg: Config, runs: list[int], progress=None) -> list[RunResult]:
             pi_t[b] += tc - tb
             st = stats[b]
             col = cols[b]
-            col["episode"][ep] = ep + 1
+            col["episode"][ep] = e0 + ep + 1
             col["mean_reward"][ep] = st[ST_SUM_R] / n_steps
             col["mean_energy"][ep] = st[ST_SUM_E] / n_steps
             col["grid_exits"][ep] = st[ST_EXITS]
@@ -199,8 +218,27 @@ def train_batch(cfg: Config, runs: list[int], progress=None) -> list[RunResult]:
     for b, r in enumerate(runs):
         out.append(RunResult(run=r, seed=cfg.run.seed + r, episodes=cols[b], model=models[b],
                              recordings=recordings[b], wall_seconds=wall / B, kernel_seconds=kern / B,
-                             merge_seconds=float(merge_t[b]), pi_seconds=float(pi_t[b]), steps=E * n_steps))
+                             merge_seconds=float(merge_t[b]), pi_seconds=float(pi_t[b]), steps=E * n_steps,
+                             rng_state=rngs[b].bit_generator.state))
     return out
+
+
+def _resumed(resume, runs, rngs, n_states, n_actions, weighted):
+    """The models (copies) and generators of ``resume`` for ``runs``, and the episodes they have done."""
+    if len(resume) != len(runs) or any(r.run != k for r, k in zip(resume, runs, strict=True)):
+        raise ValueError("resume: one earlier result per run, in the order of runs")
+    done = {len(r.episodes["episode"]) for r in resume}
+    if len(done) != 1 or any(r.rng_state is None for r in resume):
+        raise ValueError("resume: every run must have done the same number of episodes and carry its generator")
+    models = []
+    for res, rng in zip(resume, rngs, strict=True):
+        m = res.model
+        if (m.n_states, m.n_actions, m.weighted) != (n_states, n_actions, weighted):
+            raise ValueError(f"resume: a model of {m.n_states} x {m.n_actions} states x actions "
+                             f"({'forgetting' if m.weighted else 'integer'} counts) does not fit this config")
+        models.append(copy.deepcopy(m))
+        rng.bit_generator.state = res.rng_state
+    return models, done.pop()
 
 
 def train_run(cfg: Config, run: int = 0, progress=None) -> RunResult:
@@ -217,14 +255,14 @@ def _worker_init(queue):
     _QUEUE = queue
 
 
-def _worker_run(cfg_toml: str, runs: list[int]) -> list[RunResult]:
+def _worker_run(cfg_toml: str, runs: list[int], resume=None) -> list[RunResult]:
     cfg = Config.from_toml(cfg_toml)
 
     def report(r, ep):
         if _QUEUE is not None:
             _QUEUE.put((r, ep))
 
-    return train_batch(cfg, runs, progress=report)
+    return train_batch(cfg, runs, progress=report, resume=resume)
 
 
 def batches(runs: list[int], workers: int, max_batch: int = 8) -> list[list[int]]:
@@ -235,20 +273,28 @@ def batches(runs: list[int], workers: int, max_batch: int = 8) -> list[list[int]
 
 
 def train(cfg: Config, runs: list[int] | None = None, workers: int | None = None, progress=None,
-          max_batch: int = 8) -> list[RunResult]:
+          max_batch: int = 8, resume: list[RunResult] | None = None) -> list[RunResult]:
     """Train the runs ``runs`` (default ``range(cfg.run.runs)``) of ``cfg`` on ``workers`` processes.
 
     Runs are stepped together in batches of up to ``max_batch`` per process (a run's
     results do not depend on its batch).  ``progress(run, episodes_done)`` is called in
-    this process as episodes finish.  Results come back ordered by run index.
+    this process as episodes finish.  Results come back ordered by run index.  ``resume``:
+    the earlier results of these runs to go on from (see :func:`train_batch`).
     """
     runs = list(range(cfg.run.runs)) if runs is None else list(runs)
     workers = min(default_workers() if workers is None else workers, len(runs)) or 1
     groups = batches(runs, workers, max_batch)
+    earlier = {} if resume is None else {r.run: r for r in resume}
+    if resume is not None and set(earlier) != set(runs):
+        raise ValueError("resume: one earlier result per run")
+
+    def part(g):  # the earlier results of the runs of group g
+        return None if resume is None else [earlier[r] for r in g]
+
     if workers == 1:
         results = {}
         for g in groups:
-            for res in train_batch(cfg, g, progress=progress):
+            for res in train_batch(cfg, g, progress=progress, resume=part(g)):
                 results[res.run] = res
         return [results[r] for r in runs]
     from acrolearn._parallel import context, pool, sigint_ignored
@@ -264,7 +310,7 @@ def train(cfg: Config, runs: list[int] | None = None, workers: int | None = None
     try:
         with pool(workers, _worker_init, (q,)) as ex:  # an interrupt kills the workers at once
             with sigint_ignored():
-                pending = {ex.submit(_worker_run, text, g) for g in groups}
+                pending = {ex.submit(_worker_run, text, g, part(g)) for g in groups}
             _wait_all(pending, results, q, progress)
     finally:
         if manager is not None:

@@ -166,6 +166,10 @@ def cmd_robustness(args) -> int:
     from acrolearn.outputs import OutputError
     from acrolearn.provenance import provenance
 
+    if getattr(args, "adapt", None) is not None:  # the plant changes while learning: acrolearn.cli.adapt
+        from acrolearn.cli.adapt import cmd_adapt
+
+        return cmd_adapt(args)
     protect = [args.db, args.paper_policy, args.physical_policy, args.robust_policy]
     try:
         for p in args.perturbation or []:
@@ -298,6 +302,9 @@ def add_parser(sub) -> None:
     rb.add_argument("--seconds", type=arg_type(SIM_SECONDS), default=600.0)
     rb.add_argument("--last-seconds", type=arg_type(WINDOW_SECONDS),
                     help="the scored window at the end [s] (default: the last 300 s, or the whole run if shorter)")
+    from acrolearn.cli.adapt import add_options
+
+    add_options(rb, episodes)
     rb.set_defaults(func=cmd_robustness)
 
     tu = sub.add_parser("tune", help="grid-search the gains of a classical controller (presets/controllers.toml)",

@@ -185,7 +185,7 @@ def _robustness_step(args, parts):
     out = str(parts / "robustness")
     return ["robustness", "--db", args.db, "--out", out, *_flags(args)], argparse.Namespace(
         cmd="robustness", perturbation=None, paper_policy=None, physical_policy=None, robust_policy=None,
-        train_episodes=None, train_runs=1, seeds=5, start_set="full",
+        train_episodes=None, train_runs=1, seeds=5, start_set="full", adapt=None, adapt_episodes=100, learner=None,
         seconds=600.0, last_seconds=None, out=out, overwrite=args.overwrite, db=args.db, workers=args.workers,
         json=False, func=cmd_robustness)
 

@@ -1,13 +1,15 @@
 """Benchmark: adaptation after a change of the plant, the recovery time K of each learner.
 
-    nice -n 10 python benchmarks/bench_adapt.py [--runs 10] [--at 300] [--after 60] [--part FILE --learner LABEL ...]
+    nice -n 10 python benchmarks/bench_adapt.py [--runs 10] [--at 300] [--after 40] [--ref-runs 5]
+        [--part FILE --learner LABEL ...]
     python benchmarks/bench_adapt.py --merge FILE ...
 
 For each learner (:data:`LEARNERS`: the paper's learner ``ico``, the general learner
 ``ico-physical``, the adaptive ``ico-adaptive`` and its variants of the forgetting time constant),
 :func:`acrolearn.experiments.adaptation.run`: ``--runs`` runs trained ``--at`` episodes on the
 nominal plant, then ``--after`` episodes on the changed plant (m2 -25 %, servo 25 % slower), and
-the reference from scratch on each changed plant; K with its bootstrap interval over runs.
+the reference from scratch on each changed plant (``--ref-runs`` runs); K with its bootstrap
+interval over runs.
 
 ``--part FILE`` writes the learners given by ``--learner`` to FILE (so that learners can run
 in separate processes); ``--merge`` joins such parts into benchmarks/results/adapt.json.  Without
@@ -39,27 +41,45 @@ LEARNERS = {
 }
 
 
-def run_part(labels, runs: int, at: int, after: int, changes, workers: int) -> dict:
+def run_part(labels, runs: int, at: int, after: int, changes, workers: int, ref_runs: int, part=None) -> dict:
     from acrolearn.config.presets import load_preset
     from acrolearn.experiments.adaptation import k_text, run
-    from acrolearn.provenance import provenance
+    from acrolearn.outputs import write_file_atomic
 
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
     learners = {}
+
+    def doc(learners):
+        return _doc(learners, runs, at, after, workers, ref_runs, load0, t0)
+
     for label in labels:
         preset, ov = LEARNERS[label]
         cfg = load_preset(preset, {"run.runs": runs, **ov})
         t = time.perf_counter()
-        res = run(cfg, changes, at=at, after=after, workers=workers)
+
+        def stage(name, label=label, t=t):
+            print(f"{label}: {name} done at {time.perf_counter() - t:.0f} s (load {os.getloadavg()[0]:.1f})",
+                  flush=True)
+
+        res = run(cfg, changes, at=at, after=after, workers=workers, reference_runs=ref_runs, on_stage=stage)
         res.update(preset=preset, overrides=ov, forget_episodes=cfg.learner.forget_episodes,
                    wall_seconds=time.perf_counter() - t, config=cfg.to_toml())
         learners[label] = res
         print(f"{label}: nominal final LC30 {res['nominal_final_lc30']['mean']:.3f}  "
               + "  ".join(f"{p}: K {k_text(c['recovery'])} ref {c['recovery']['reference']:.3f}"
                           for p, c in res["changes"].items()), flush=True)
+        if part:  # what is done so far, after each learner
+            write_file_atomic(part, json.dumps(doc(learners), indent=1) + "\n")
+    return doc(learners)
+
+
+def _doc(learners, runs, at, after, workers, ref_runs, load0, t0):
+    from acrolearn.provenance import provenance
+
     return {**provenance(), "command": " ".join([Path(sys.executable).name, *sys.argv]),
-            "machine": platform.machine(), "cpus": os.cpu_count(), "runs": runs, "at": at, "after": after,
+            "machine": platform.machine(), "cpus": os.cpu_count(), "runs": runs, "reference_runs": ref_runs,
+            "at": at, "after": after,
             "workers": workers, "load_average_1min_before": round(load0, 2),
             "load_average_1min_after": round(os.getloadavg()[0], 2),
             "wall_seconds": round(time.perf_counter() - t0, 1), "learners": learners}
@@ -82,7 +102,8 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=10)
     ap.add_argument("--at", type=int, default=300)
-    ap.add_argument("--after", type=int, default=60)
+    ap.add_argument("--after", type=int, default=40)
+    ap.add_argument("--ref-runs", type=int, default=5, help="runs of each reference from scratch (default 5)")
     ap.add_argument("--change", action="append", help="perturbations (default m2, servo)")
     ap.add_argument("--learner", action="append", choices=list(LEARNERS))
     ap.add_argument("--workers", type=int, default=1)
@@ -95,9 +116,8 @@ def main():
         doc = merge(args.merge)
     else:
         doc = run_part(args.learner or list(LEARNERS), args.runs, args.at, args.after, args.change or ["m2", "servo"],
-                       args.workers)
+                       args.workers, args.ref_runs, args.part)
         if args.part:
-            write_file_atomic(args.part, json.dumps(doc, indent=1) + "\n")
             return
         doc = merge_doc(doc)
     OUT.parent.mkdir(parents=True, exist_ok=True)

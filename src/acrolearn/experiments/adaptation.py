@@ -100,22 +100,30 @@ def recovery(lc_after, reference_runs, window: int = WINDOW, tol: float = TOL, l
 
 
 def run(cfg: Config, changes=None, at: int = 300, after: int = 100, workers: int | None = None,
-        progress=None) -> dict:
+        progress=None, reference_runs: int | None = None, on_stage=None) -> dict:
     """Train ``cfg`` (``cfg.run.runs`` runs) for ``at`` episodes, change the plant, learn ``after`` more;
-    the reference from scratch on each changed plant; K per change (:func:`recovery`).
+    the reference from scratch on each changed plant (``reference_runs`` runs, default as many); K per
+    change (:func:`recovery`).
 
-    progress(stage, run, episodes_done), if given, is called as episodes finish.  Returns a JSON-ready dict.
+    progress(stage, run, episodes_done), if given, is called as episodes finish; on_stage(stage) as each
+    stage ends.  Returns a JSON-ready dict.
     """
     from acrolearn.learning.train import train
 
     changes = check_changes(changes)
+    n_ref = cfg.run.runs if reference_runs is None else reference_runs
+    if n_ref < 2:
+        raise ConfigError(f"reference runs: at least 2 for an interval, got {n_ref}")
+    done = on_stage or (lambda stage: None)
 
     def prog(stage):
         return None if progress is None else (lambda r, ep: progress(stage, r, ep))
 
     nominal = train(cfg.with_overrides({"run.episodes": at}), workers=workers, progress=prog("nominal"))
     lc_nom = np.array([r.episodes["mean_reward"] for r in nominal])
-    out = {"preset": cfg.name, "at": at, "after": after, "runs": len(nominal), "window": WINDOW, "tol": TOL,
+    done("nominal")
+    out = {"preset": cfg.name, "at": at, "after": after, "runs": len(nominal), "reference_runs": n_ref,
+           "window": WINDOW, "tol": TOL,
            "nominal_final_lc30": mean_interval([final_lc30(x) for x in lc_nom]),
            "nominal_lc": lc_nom.mean(axis=0).tolist(), "changes": {}}
     for p in changes:
@@ -123,7 +131,10 @@ def run(cfg: Config, changes=None, at: int = 300, after: int = 100, workers: int
         pcfg = perturbed_config(cfg, p, level)
         cont = train(pcfg.with_overrides({"run.episodes": after}), workers=workers, resume=nominal,
                      progress=prog(f"{p} after"))
-        scratch = train(pcfg.with_overrides({"run.episodes": at}), workers=workers, progress=prog(f"{p} scratch"))
+        done(f"{p} after")
+        scratch = train(pcfg.with_overrides({"run.episodes": at, "run.runs": n_ref}), workers=workers,
+                        progress=prog(f"{p} scratch"))
+        done(f"{p} scratch")
         lc_after = np.array([r.episodes["mean_reward"] for r in cont])
         ref_runs = [final_lc30(r.episodes["mean_reward"]) for r in scratch]
         rec = recovery(lc_after, ref_runs)

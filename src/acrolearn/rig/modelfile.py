@@ -18,10 +18,11 @@ MODEL_NAME = "model.npz"
 def new_model(rt) -> TabularModel:
     """An empty model of the runtime's state space (the paper's learner: band-ordered for the solver)."""
     g = rt.cfg.grid
+    weighted = rt.cfg.learner.forget_episodes > 0  # counts that forget (float weights)
     if rt.general:  # the grid's band ordering does not apply to an encoded state space
-        return TabularModel(rt.n_states, len(rt.codes), rt.cfg.learner.successor_slots)
+        return TabularModel(rt.n_states, len(rt.codes), rt.cfg.learner.successor_slots, weighted=weighted)
     return TabularModel(g.grid_states, len(rt.codes), rt.cfg.learner.successor_slots,
-                        order=solver_order(g.n_theta, g.n_thetad))
+                        order=solver_order(g.n_theta, g.n_thetad), weighted=weighted)
 
 
 def save(rt, model: TabularModel, episodes_done: int):

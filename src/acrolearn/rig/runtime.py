@@ -56,6 +56,7 @@ import numpy as np
 from acrolearn.config.errors import ConfigError
 from acrolearn.config.schema import Config
 from acrolearn.dynamics.actuators import action_codes, actuator_array
+from acrolearn.learning.forgetting import forget_factor
 from acrolearn.learning.model import TabularModel
 from acrolearn.mdp.encoding import encoded_states, encoder_array
 from acrolearn.mdp.grid import TERMINAL, grid_array
@@ -229,6 +230,8 @@ class RigRuntime:
                 n_tr = st.pop("transitions", st["n"])
                 restart = self.cfg.task.terminal_model == "restart"
                 model.merge(log_s, log_a, log_s2, log_r, n_tr, self.model_terminal, restart)
+                if self.cfg.learner.forget_episodes > 0:  # as in training (acrolearn.learning.train)
+                    model.forget(forget_factor(self.cfg.learner.forget_episodes))
                 info: dict = {}
 
                 def work(info=info):

@@ -1,0 +1,164 @@
+"""Adaptation: counts that forget (learner.forget_episodes), training resumed on a changed plant,
+and the recovery time K of experiments/adaptation.py."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from acrolearn._jit import JIT_ENABLED, py_func
+from acrolearn.cli import main
+from acrolearn.config.errors import ConfigError
+from acrolearn.config.identity import config_id
+from acrolearn.config.presets import load_preset
+from acrolearn.experiments.adaptation import check_changes, recovery, recovery_episode
+from acrolearn.learning.forgetting import decay_counts, forget_factor
+from acrolearn.learning.model import TabularModel
+from acrolearn.learning.train import train_batch
+
+SHORT = {"run.episodes": 3, "run.episode_seconds": 4.0}
+
+SCRIPT = textwrap.dedent("""
+    import sys, json, numpy as np
+    from acrolearn import _jit
+    from acrolearn.learning.train import train_batch
+    from acrolearn.config.presets import load_preset
+    res = train_batch(load_preset("ico", json.loads(sys.argv[1])), [0])
+    out = {}
+    for r in res:
+        out[f"lc{r.run}"] = r.episodes["mean_reward"]
+        for k in ("cnt", "nsa", "rsum", "v", "policy"):
+            out[f"{k}{r.run}"] = getattr(r.model, k)
+    np.savez(sys.argv[2], jit=np.array(_jit.JIT_ENABLED), **out)
+""")
+
+
+def test_forgetting_is_off_by_default_and_keeps_every_config_id():
+    cfg = load_preset("ico-physical")
+    assert cfg.learner.forget_episodes == 0.0 and forget_factor(0.0) == 1.0
+    assert config_id(cfg.with_overrides({"learner.forget_episodes": 0.0})) == config_id(cfg)
+    assert config_id(load_preset("ico-adaptive")) != config_id(cfg)
+    m = TabularModel(4, 2)
+    assert m.cnt.dtype == np.int32 and m.nsa.dtype == np.int64 and not m.weighted  # the paper's counts
+
+
+@pytest.mark.parametrize("bad", [-1.0, float("nan"), "x"])
+def test_a_bad_time_constant_is_refused_naming_the_field(bad):
+    with pytest.raises(ConfigError, match="forget_episodes"):
+        load_preset("ico", {"learner.forget_episodes": bad})
+
+
+def test_decay_scales_every_count_and_empties_rows_below_the_floor():
+    rng = np.random.default_rng(0)
+    for f in (decay_counts, py_func(decay_counts)):
+        cnt = rng.random((6, 3)) * 5
+        succ = rng.integers(0, 4, (6, 3)).astype(np.int32)
+        nk = np.array([3, 2, 0, 3, 1, 3], dtype=np.int32)
+        nsa = cnt.sum(axis=1) * (nk > 0)
+        nsa[3] = 1e-3  # falls below the floor
+        rsum = -rng.random(6)
+        c0, n0, r0 = cnt.copy(), nsa.copy(), rsum.copy()
+        assert f(succ, cnt, nk, nsa, rsum, 0.5, 1e-2) == 1
+        keep = np.array([1, 1, 0, 0, 1, 1], bool)
+        np.testing.assert_array_equal(nsa[keep], n0[keep] * 0.5)
+        np.testing.assert_array_equal(rsum[keep], r0[keep] * 0.5)
+        np.testing.assert_array_equal(cnt[0], c0[0] * 0.5)
+        assert nk[3] == 0 and nsa[3] == 0 and rsum[3] == 0 and (succ[3] == -1).all() and (cnt[3] == 0).all()
+    with pytest.raises(ValueError, match="integer counts"):
+        TabularModel(4, 2).forget(0.5)
+
+
+@pytest.mark.skipif(not JIT_ENABLED, reason="compares the compiled path with the plain-Python one")
+def test_forgetting_compiled_and_plain_python_paths_agree(tmp_path):
+    over = {**SHORT, "run.episode_seconds": 2.0, "learner.forget_episodes": 2.0}
+    path = tmp_path / "py.npz"
+    env = dict(os.environ, ACROLEARN_DISABLE_JIT="1")
+    subprocess.run([sys.executable, "-c", SCRIPT, json.dumps(over), str(path)], check=True, env=env)
+    py = dict(np.load(path))
+    assert not py["jit"]
+    for r in train_batch(load_preset("ico", over), [0]):
+        assert r.model.weighted and r.model.nsa.max() < 3 * 200  # decayed: below the steps of 3 episodes
+        np.testing.assert_allclose(py[f"lc{r.run}"], r.episodes["mean_reward"], rtol=1e-9, atol=1e-9)
+        np.testing.assert_array_equal(py[f"policy{r.run}"], r.model.policy)
+        for k in ("cnt", "nsa", "rsum", "v"):
+            np.testing.assert_allclose(py[f"{k}{r.run}"], getattr(r.model, k), rtol=1e-9, atol=1e-9, err_msg=k)
+
+
+def test_training_resumed_equals_training_in_one_go_and_goes_on_on_a_changed_plant():
+    cfg = load_preset("ico-adaptive", {**SHORT, "run.episode_seconds": 2.0})
+    one = train_batch(cfg, [0, 1])
+    first = train_batch(cfg.with_overrides({"run.episodes": 1}), [0, 1])
+    second = train_batch(cfg.with_overrides({"run.episodes": 2}), [0, 1], resume=first)
+    for a, b in zip(one, second, strict=True):
+        np.testing.assert_array_equal(b.episodes["episode"], [2, 3])
+        np.testing.assert_array_equal(a.episodes["mean_reward"][1:], b.episodes["mean_reward"])
+        np.testing.assert_array_equal(a.model.cnt, b.model.cnt)
+        np.testing.assert_array_equal(a.model.policy, b.model.policy)
+    assert first[0].model.nsa.sum() < second[0].model.nsa.sum()  # resume trained a copy
+    changed = train_batch(cfg.with_overrides({"run.episodes": 2, "plant.m2": 1.5}), [0, 1], resume=first)
+    assert not np.array_equal(changed[0].episodes["mean_reward"], second[0].episodes["mean_reward"])
+    with pytest.raises(ValueError, match="does not fit"):  # integer counts resumed by a forgetting learner
+        train_batch(cfg, [0], resume=train_batch(load_preset("ico-physical", {**SHORT, "run.episodes": 1}), [0]))
+
+
+def test_recovery_episode_of_a_synthetic_curve():
+    n = 40
+    ks = np.array([5, 8, 12, 20])  # each run: -3 before its own recovery episode, -0.3 from it on
+    lc = np.array([np.where(np.arange(1, n + 1) < k, -3.0, -0.3) for k in ks])
+    # one-episode window: the mean is within 0.2 of -0.3 only once every run has recovered
+    assert recovery_episode(lc, -0.3, window=1) == 20
+    # ten-episode window over the episodes after the change: at k >= 14 the window of the run that recovers
+    # at 20 holds 29 - k bad episodes (the others fewer: 21 - k, ...); the mean is -0.3 - 2.7 * bad / 40,
+    # >= -0.5 for bad <= 2.96: at k = 27 (2 bad), not at k = 26 (3 bad)
+    m = np.array([np.convolve(x, np.ones(10), "full")[:n] / np.minimum(np.arange(1, n + 1), 10) for x in lc]).mean(0)
+    want = int(np.max(np.nonzero(m < -0.5)[0])) + 2
+    assert recovery_episode(lc, -0.3) == want == 27
+    assert recovery_episode(lc, -0.3 + 1.0) is None  # the reference is never approached
+    assert recovery_episode(lc + 10, -0.3) == 1  # above the reference from the first episode: recovered
+    r = recovery(lc, [-0.3, -0.3, -0.31, -0.29])
+    assert r["K"] == 27 and r["reached"] and r["ci_low"] <= 27 <= r["ci_high"] <= n + 1
+    r = recovery(lc - 1, [-0.3, -0.3, -0.31, -0.29])
+    assert r["K"] is None and r["ci_high"] == n + 1
+
+
+@pytest.mark.parametrize("argv, field", [
+    (["--adapt", "5", "--perturbation", "delay"], "--perturbation"),
+    (["--adapt", "5", "--perturbation", "bogus"], "--perturbation"),
+    (["--adapt", "5", "--learner", "no-such-preset"], "no-such-preset"),
+    (["--adapt", "5", "--physical-policy", "m.npz"], "--adapt"),
+    (["--adapt", "5", "--train-episodes", "3"], "--train-episodes"),
+    (["--adapt", "0"], "--adapt"),
+    (["--adapt", "5", "--adapt-episodes", "-1"], "--adapt-episodes"),
+])
+def test_bad_adaptation_input_is_one_line_and_exit_2(argv, field, tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["robustness", *argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and field in err, err
+    assert not out.exists()
+    assert check_changes(None) == ["m2", "servo", "d1"]
+
+
+
+def test_weighted_counts_are_saved_loaded_and_used_by_the_rig_learner(tmp_path):
+    from types import SimpleNamespace
+
+    from acrolearn.learning.modelfile import load_model, save_model
+    from acrolearn.rig import modelfile as rig_modelfile
+
+    cfg = load_preset("ico", {**SHORT, "run.episode_seconds": 1.0, "learner.forget_episodes": 2.0})
+    model = train_batch(cfg, [0])[0].model
+    save_model(tmp_path / "m.npz", model, cfg)
+    back, _, _ = load_model(tmp_path / "m.npz", expect=cfg)
+    assert back.weighted and back.cnt.dtype == np.float64
+    np.testing.assert_array_equal(back.nsa, model.nsa)
+    model.nsa[0] = np.nan
+    save_model(tmp_path / "bad.npz", model, cfg)
+    with pytest.raises(ConfigError, match="nsa holds a value that is not finite"):
+        load_model(tmp_path / "bad.npz", expect=cfg)
+    rt = SimpleNamespace(cfg=cfg, general=False, codes=[0, 1], n_states=cfg.grid.grid_states)
+    assert rig_modelfile.new_model(rt).weighted  # the rig's learner (rig.runtime) forgets as training does

@@ -115,7 +115,7 @@ def test_since_needs_a_default_and_the_declared_fields():
     since = {(s, f.name) for s, ks in classes.items() for k in ks for f in fields(k) if SINCE in f.metadata}
     assert since == {("learner", n) for n in ("elbow_cells", "elbow_memory", "hold_steps", "epsilon_decay",
                                               "explore_decisions", "stall_seconds", "stall_energy")} | {
-        ("actuator", "servo_speed")}
+        ("actuator", "servo_speed")} | {("learner", "forget_episodes")}  # adaptation: counts that forget
     never = {f.name for f in fields(C.Config) if f.metadata.get(IDENTITY) is False} | {
         f"run.{f.name}" for f in fields(C.RunParams) if f.metadata.get(IDENTITY) is False}
     assert never == {"name", "description", "run.runs"}

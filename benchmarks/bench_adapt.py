@@ -41,9 +41,11 @@ LEARNERS = {
 }
 
 
-def run_part(labels, runs: int, at: int, after: int, changes, workers: int, ref_runs: int, part=None) -> dict:
+def run_part(labels, runs: int, at: int, after: int, changes, workers: int, ref_runs: int, part=None,
+             mode: str = "all") -> dict:
+    """mode: ``all`` (adaptation and references), ``adapt`` (no references), ``reference`` (only they)."""
     from acrolearn.config.presets import load_preset
-    from acrolearn.experiments.adaptation import k_text, run
+    from acrolearn.experiments.adaptation import k_text, reference, run
     from acrolearn.outputs import write_file_atomic
 
     load0 = os.getloadavg()[0]
@@ -62,13 +64,22 @@ def run_part(labels, runs: int, at: int, after: int, changes, workers: int, ref_
             print(f"{label}: {name} done at {time.perf_counter() - t:.0f} s (load {os.getloadavg()[0]:.1f})",
                   flush=True)
 
-        res = run(cfg, changes, at=at, after=after, workers=workers, reference_runs=ref_runs, on_stage=stage)
+        if mode == "reference":
+            res = {"references": {p: reference(cfg, p, at, ref_runs, workers) for p in changes},
+                   "wall_seconds": time.perf_counter() - t}
+            learners[label] = res
+            print(f"{label}: references {res['references']}", flush=True)
+            if part:
+                write_file_atomic(part, json.dumps(doc(learners), indent=1) + "\n")
+            continue
+        res = run(cfg, changes, at=at, after=after, workers=workers, reference_runs=ref_runs, on_stage=stage,
+                  references={} if mode == "adapt" else None)
         res.update(preset=preset, overrides=ov, forget_episodes=cfg.learner.forget_episodes,
                    wall_seconds=time.perf_counter() - t, config=cfg.to_toml())
         learners[label] = res
         print(f"{label}: nominal final LC30 {res['nominal_final_lc30']['mean']:.3f}  "
               + "  ".join(f"{p}: K {k_text(c['recovery'])} ref {c['recovery']['reference']:.3f}"
-                          for p, c in res["changes"].items()), flush=True)
+                          for p, c in res["changes"].items() if "recovery" in c), flush=True)
         if part:  # what is done so far, after each learner
             write_file_atomic(part, json.dumps(doc(learners), indent=1) + "\n")
     return doc(learners)
@@ -86,10 +97,23 @@ def _doc(learners, runs, at, after, workers, ref_runs, load0, t0):
 
 
 def merge(parts) -> dict:
+    """Join parts: the learners' adaptation runs, with K from references computed in other parts."""
+    from acrolearn.experiments.adaptation import with_recovery
+
     docs = [json.loads(Path(p).read_text()) for p in parts]
-    learners = {}
+    learners, refs = {}, {}
     for d in docs:
-        learners.update(d["learners"])
+        for label, r in d["learners"].items():
+            if "references" in r:
+                refs.setdefault(label, {}).update(r["references"])
+            else:
+                learners[label] = r
+    for label, r in learners.items():
+        for p, c in r["changes"].items():
+            if "recovery" not in c and p in refs.get(label, {}):
+                with_recovery(c, refs[label][p])
+    learners = {k: {**v, "changes": {p: c for p, c in v["changes"].items() if "recovery" in c}}
+                for k, v in learners.items()}
     table = {label: {"nominal_final_lc30": r["nominal_final_lc30"]["mean"], "forget_episodes": r["forget_episodes"],
                      **{p: {k: c["recovery"][k] for k in ("K", "ci_low", "ci_high", "reference", "horizon")}
                         | {"final_lc30_after": c["final_lc30_after"]["mean"]} for p, c in r["changes"].items()}}
@@ -109,6 +133,8 @@ def main():
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--part", help="write these learners' results to this file")
     ap.add_argument("--merge", nargs="+", help="join parts into benchmarks/results/adapt.json")
+    ap.add_argument("--mode", choices=["all", "adapt", "reference"], default="all",
+                    help="adapt: the adaptation runs only; reference: the references from scratch only (for --part)")
     args = ap.parse_args()
     from acrolearn.outputs import write_file_atomic
 
@@ -116,7 +142,7 @@ def main():
         doc = merge(args.merge)
     else:
         doc = run_part(args.learner or list(LEARNERS), args.runs, args.at, args.after, args.change or ["m2", "servo"],
-                       args.workers, args.ref_runs, args.part)
+                       args.workers, args.ref_runs, args.part, args.mode)
         if args.part:
             return
         doc = merge_doc(doc)

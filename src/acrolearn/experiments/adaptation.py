@@ -27,7 +27,7 @@ from acrolearn.config.errors import ConfigError
 from acrolearn.config.schema import Config
 from acrolearn.experiments.robustness import PERTURBATIONS, perturbed_config
 
-__all__ = ["ADAPT_LEVELS", "WINDOW", "TOL", "recovery_episode", "recovery", "run"]
+__all__ = ["ADAPT_LEVELS", "WINDOW", "TOL", "recovery_episode", "recovery", "reference", "run", "with_recovery"]
 
 #: the plant changes of the adaptation experiment: perturbation -> level (units of PERTURBATIONS)
 ADAPT_LEVELS = {"m2": -25.0, "servo": -25.0, "d1": 3.0}
@@ -99,14 +99,29 @@ def recovery(lc_after, reference_runs, window: int = WINDOW, tol: float = TOL, l
     return out
 
 
+def reference(cfg: Config, change: str, at: int = 300, runs: int | None = None, workers: int | None = None,
+              progress=None) -> list[float]:
+    """Each run's final LC30 of ``cfg`` trained from scratch for ``at`` episodes on the plant changed by
+    ``change`` (``runs`` runs, default ``cfg.run.runs``): the reference of :func:`run`."""
+    from acrolearn.learning.train import train
+
+    n = cfg.run.runs if runs is None else runs
+    if n < 2:
+        raise ConfigError(f"reference runs: at least 2 for an interval, got {n}")
+    pcfg = perturbed_config(cfg, check_changes([change])[0], ADAPT_LEVELS[change])
+    res = train(pcfg.with_overrides({"run.episodes": at, "run.runs": n}), workers=workers, progress=progress)
+    return [final_lc30(r.episodes["mean_reward"]) for r in res]
+
+
 def run(cfg: Config, changes=None, at: int = 300, after: int = 100, workers: int | None = None,
-        progress=None, reference_runs: int | None = None, on_stage=None) -> dict:
+        progress=None, reference_runs: int | None = None, on_stage=None, references: dict | None = None) -> dict:
     """Train ``cfg`` (``cfg.run.runs`` runs) for ``at`` episodes, change the plant, learn ``after`` more;
-    the reference from scratch on each changed plant (``reference_runs`` runs, default as many); K per
-    change (:func:`recovery`).
+    the reference from scratch on each changed plant (:func:`reference`, ``reference_runs`` runs, default
+    as many); K per change (:func:`recovery`).
 
     progress(stage, run, episodes_done), if given, is called as episodes finish; on_stage(stage) as each
-    stage ends.  Returns a JSON-ready dict.
+    stage ends.  ``references``: change -> the reference runs' final LC30, computed elsewhere (an empty
+    dict: none, and no K; :func:`with_recovery` adds it later).  Returns a JSON-ready dict.
     """
     from acrolearn.learning.train import train
 
@@ -115,6 +130,7 @@ def run(cfg: Config, changes=None, at: int = 300, after: int = 100, workers: int
     if n_ref < 2:
         raise ConfigError(f"reference runs: at least 2 for an interval, got {n_ref}")
     done = on_stage or (lambda stage: None)
+    given = references is not None
 
     def prog(stage):
         return None if progress is None else (lambda r, ep: progress(stage, r, ep))
@@ -132,19 +148,29 @@ def run(cfg: Config, changes=None, at: int = 300, after: int = 100, workers: int
         cont = train(pcfg.with_overrides({"run.episodes": after}), workers=workers, resume=nominal,
                      progress=prog(f"{p} after"))
         done(f"{p} after")
-        scratch = train(pcfg.with_overrides({"run.episodes": at, "run.runs": n_ref}), workers=workers,
-                        progress=prog(f"{p} scratch"))
-        done(f"{p} scratch")
         lc_after = np.array([r.episodes["mean_reward"] for r in cont])
-        ref_runs = [final_lc30(r.episodes["mean_reward"]) for r in scratch]
-        rec = recovery(lc_after, ref_runs)
         out["changes"][p] = {"what": PERTURBATIONS[p][0], "level": level, "unit": PERTURBATIONS[p][1],
-                             "recovery": rec, "reference_final_lc30": mean_interval(ref_runs),
                              "final_lc30_after": mean_interval([final_lc30(x) for x in lc_after]),
-                             "lc_after": lc_after.mean(axis=0).tolist(),
-                             "wall_seconds": float(sum(r.wall_seconds for r in cont + scratch))}
+                             "lc_after_runs": lc_after.tolist(),
+                             "wall_seconds": float(sum(r.wall_seconds for r in cont))}
+        if not given:
+            refs = reference(cfg, p, at, n_ref, workers, progress=prog(f"{p} scratch"))
+            done(f"{p} scratch")
+        elif p in references:
+            refs = references[p]
+        else:
+            continue
+        with_recovery(out["changes"][p], refs)
     out["wall_seconds_nominal"] = float(sum(r.wall_seconds for r in nominal))
     return out
+
+
+def with_recovery(change: dict, reference_runs) -> dict:
+    """Add the reference (each run's final LC30 from scratch) and K (:func:`recovery`) to a change of
+    :func:`run`'s result (its ``lc_after_runs``)."""
+    change["reference_final_lc30"] = mean_interval(reference_runs)
+    change["recovery"] = recovery(np.array(change["lc_after_runs"]), reference_runs)
+    return change
 
 
 def k_text(rec: dict) -> str:

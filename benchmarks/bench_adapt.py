@@ -47,13 +47,15 @@ def run_part(labels, runs: int, at: int, after: int, changes, workers: int, ref_
     from acrolearn.config.presets import load_preset
     from acrolearn.experiments.adaptation import k_text, reference, run
     from acrolearn.outputs import write_file_atomic
+    from acrolearn.provenance import provenance
 
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
     learners = {}
+    prov = provenance()  # the code that runs: the commit at the start
 
     def doc(learners):
-        return _doc(learners, runs, at, after, workers, ref_runs, load0, t0)
+        return _doc(learners, runs, at, after, workers, ref_runs, load0, t0, prov)
 
     for label in labels:
         preset, ov = LEARNERS[label]
@@ -85,10 +87,8 @@ def run_part(labels, runs: int, at: int, after: int, changes, workers: int, ref_
     return doc(learners)
 
 
-def _doc(learners, runs, at, after, workers, ref_runs, load0, t0):
-    from acrolearn.provenance import provenance
-
-    return {**provenance(), "command": " ".join([Path(sys.executable).name, *sys.argv]),
+def _doc(learners, runs, at, after, workers, ref_runs, load0, t0, prov):
+    return {**prov, "command": " ".join([Path(sys.executable).name, *sys.argv]),
             "machine": platform.machine(), "cpus": os.cpu_count(), "runs": runs, "reference_runs": ref_runs,
             "at": at, "after": after,
             "workers": workers, "load_average_1min_before": round(load0, 2),

@@ -166,15 +166,15 @@ def test_weighted_counts_are_saved_loaded_and_used_by_the_rig_learner(tmp_path):
 
 def test_robustness_adapt_writes_k_with_provenance(tmp_path, capsys):
     out = tmp_path / "adapt"
-    argv = ["robustness", "--adapt", "2", "--adapt-episodes", "3", "--learner", "ico", "--train-runs", "2",
+    argv = ["robustness", "--adapt", "1", "--adapt-episodes", "2", "--learner", "ico", "--train-runs", "2",
             "--perturbation", "m2", "--workers", "1", "--out", str(out)]
     assert main(argv) == 0
     assert "ico: nominal final LC30" in capsys.readouterr().out
     doc = json.loads((out / "adaptation.json").read_text())
     assert doc["acrolearn_version"] and "git_commit" in doc and (out / ".acrolearn-manifest.json").is_file()
     res = doc["learners"]["ico"]
-    assert res["at"] == 2 and res["runs"] == res["reference_runs"] == 2 and list(res["changes"]) == ["m2"]
+    assert res["at"] == 1 and res["runs"] == res["reference_runs"] == 2 and list(res["changes"]) == ["m2"]
     ch = res["changes"]["m2"]
-    assert np.array(ch["lc_after_runs"]).shape == (2, 3) and ch["recovery"]["horizon"] == 3
+    assert np.array(ch["lc_after_runs"]).shape == (2, 2) and ch["recovery"]["horizon"] == 2
     assert ch["recovery"]["reference"] == pytest.approx(ch["reference_final_lc30"]["mean"])
     assert main(argv) == 2  # an existing output is not replaced without --overwrite

@@ -46,6 +46,11 @@ class LearnerParams:
     stall_explore_restarts: an exploratory decision (and each repeat of one) restarts the stall
     count, so that an escape that exploration caused is not learned as the greedy action's in a
     stalled state.
+
+    Adaptation: forget_episodes tau > 0 makes the counts forget with the time constant tau
+    episodes (after each episode every count and reward sum is multiplied by exp(-1/tau));
+    P and R are ratios of counts, so they follow the recent episodes while a row that sees
+    no new data keeps its estimate (0: off, the counts of the paper).
     """
 
     gamma: float = real(0.999, gt=0, lt=1)
@@ -83,6 +88,12 @@ class LearnerParams:
     random_servo: float = real(0.0, ge=0, lt=1, note="(servo_speed x U(1 - r, 1 + r); 0: off)", since="0.3")
     random_delay_ms: float = real(0.0, ge=0, le=1000, note="(actuation delay of 0 ... this, whole control "
                                   "steps, uniform; 0: off)", since="0.3")
+
+    # -- adaptation (docs/general-learner.md, "Adaptation"): counts that forget.  After every episode
+    # the counts N(s, a, s'), N(s, a) and the reward sums are multiplied by exp(-1 / forget_episodes),
+    # so an episode k episodes ago weighs exp(-k / forget_episodes) (0: off, the paper's counts)
+    forget_episodes: float = real(0.0, ge=0, le=1e6, note="(a time constant in episodes; 0: off, never forget)",
+                                  since="0.3")
 
     def __post_init__(self):
         validate(self, "learner")

@@ -3,6 +3,9 @@
     nice python benchmarks/bench_identify.py              # 50 draws, 100 s of excitation each
     nice python benchmarks/bench_identify.py --draws 10   # a quicker look
     nice python benchmarks/bench_identify.py --predict 3  # held-out 2 s-ahead prediction, 3 draws
+    nice -n 10 python benchmarks/bench_identify.py --start 0 --draws 25 --predict-too --out /tmp/a.json &
+    nice -n 10 python benchmarks/bench_identify.py --start 25 --draws 25 --out /tmp/b.json &
+    python benchmarks/bench_identify.py --merge /tmp/a.json /tmp/b.json   # -> results/identify*.json
 
 Each draw: parameter values 20-50 % from the defaults (:func:`acrolearn.rig.identify_twin.draw`;
 latency 1.2-2.5x, d1 1.2-3x, c +-20-30 %), the excitation on the twin with IMU noise on,
@@ -11,8 +14,10 @@ within the tolerance (speed and acceleration limit 10 %, latency 5 ms, d1 20 %, 
 the coverage, the fraction of draws with the true value within +-2 standard errors (the
 gyro bias against its mean over the samples: it walks; the latency against the twin's
 write-to-sampled-response latency, which its 1 ms physics step rounds; its tolerance is also
-checked against the drawn ``twin.latency_s``).  Writes
-benchmarks/results/identify.json (one record per draw, and the summary).
+checked against the drawn ``twin.latency_s``), for the fit's own standard errors (the block
+jackknife) and for the alternatives of :data:`SE_METHODS` computed from the same fit.  Writes
+benchmarks/results/identify.json (one record per draw, and the summary); ``--merge`` joins
+shards, and writes the ``--predict-too`` draws' held-out predictions to identify-predict.json.
 """
 
 from __future__ import annotations
@@ -32,7 +37,25 @@ TRUTH = {"speed_dps": "servo.speed_dps", "accel_limit": "servo.accel_limit", "la
          "d1": "learn.set.plant.d1", "c": "c", "gyro_bias_dps": "gyro_bias_mean_dps"}
 
 
-def one(k: int, seed: int, seconds: float, tmp: Path) -> dict:
+#: the standard errors compared: the fit's own (the block jackknife over 2 windows) and the alternatives
+SE_METHODS = {"jackknife_2": ("jk", 2), "jackknife_1": ("jk", 1), "jackknife_4": ("jk", 4),
+              "newey_west_2": ("hac", 2), "newey_west_andrews": ("hac", None)}
+UNITS_DEG = (0, 4)  # speed and gyro bias are fitted in rad
+
+
+def se_methods(scores, info) -> dict:
+    """Each parameter's standard error by each of :data:`SE_METHODS` (units as the fit's output)."""
+    from acrolearn.rig.identify import PARAMS, hac_cov, jackknife_cov
+
+    out = {}
+    for m, (kind, arg) in SE_METHODS.items():
+        cov = jackknife_cov(scores, info, arg) if kind == "jk" else hac_cov(scores, info, arg)
+        se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        out[m] = {p[0]: float(math.degrees(se[i]) if i in UNITS_DEG else se[i]) for i, p in enumerate(PARAMS)}
+    return out
+
+
+def one(k: int, seed: int, seconds: float, tmp: Path, keep=None, predict_too: bool = False) -> dict:
     from acrolearn.config.rig import learn_config, load_settings
     from acrolearn.rig.identify import fit
     from acrolearn.rig.identify_logs import read_logs
@@ -43,10 +66,11 @@ def one(k: int, seed: int, seconds: float, tmp: Path) -> dict:
     over = draw(np.random.default_rng([seed, k]), rs)
     t0 = time.perf_counter()
     truth = record(tmp / f"draw-{k}", over, seconds=seconds, seed=k)
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     f = fit(read_logs([tmp / f"draw-{k}" / "steps.jsonl"], rs, cfg), rs, cfg)
-    t2 = time.perf_counter()
+    t2, c2 = time.perf_counter(), time.process_time()
     rec = {"draw": k, "truth": truth, "record_s": round(t1 - t0, 2), "fit_s": round(t2 - t1, 2),
+           "fit_cpu_s": round(c2 - c1, 2),
            "residual_rms_dps": f.residual_rms_dps, "seconds": f.seconds, "params": {}}
     for name, p in f.params.items():
         tv = float(truth[TRUTH[name]])
@@ -55,6 +79,11 @@ def one(k: int, seed: int, seconds: float, tmp: Path) -> dict:
         ok = abs(err) <= (tol * abs(tv) if kind == "rel" else tol)
         rec["params"][name] = {"true": tv, "value": p["value"], "se": p["se"], "err": err,
                                "within_tol": bool(ok), "within_2se": bool(abs(err) <= 2 * p["se"])}
+    rec["se_methods"] = se_methods(f.scores, f.info)
+    if keep is not None:
+        np.savez(Path(keep) / f"draw-{k}.npz", scores=f.scores, info=f.info)
+    if predict_too:
+        rec["predict"] = held_out(k, f, truth, over, rs, cfg, seconds, tmp)
     rec["latency_within_tol_of_drawn"] = bool(abs(f.params["latency_s"]["value"] - truth["twin.latency_s"]) <= 0.005)
     return rec
 
@@ -100,20 +129,13 @@ def predict_error(log: Path, x6, rs, cfg, lead_s: float = 0.3, ahead_s: float = 
     return math.degrees(float(np.sqrt(np.mean(e * e))))
 
 
-def predict(k: int, seed: int, seconds: float, tmp: Path) -> dict:
-    """Fit on one excitation, predict another of the same twin (other sequence and noise seeds)."""
-    from acrolearn.config.rig import learn_config, load_settings
+def held_out(k: int, f, truth: dict, over: dict, rs, cfg, seconds: float, tmp: Path) -> dict:
+    """The 2 s-ahead prediction of another excitation of the same twin (other sequence and noise
+    seeds) by the identified, the true and the default twin."""
     from acrolearn.rig.calibration import model_c
-    from acrolearn.rig.identify import fit
-    from acrolearn.rig.identify_logs import read_logs
-    from acrolearn.rig.identify_twin import draw, record
+    from acrolearn.rig.identify_twin import record
 
-    rs = load_settings()
-    cfg = learn_config(rs)
-    over = draw(np.random.default_rng([seed, k]), rs)
-    truth = record(tmp / f"p{k}-fit", over, seconds=seconds, seed=k)
     held = record(tmp / f"p{k}-held", {**over, "twin.seed": over["twin.seed"] + 1}, seconds=seconds, seed=k + 1000)
-    f = fit(read_logs([tmp / f"p{k}-fit" / "steps.jsonl"], rs, cfg), rs, cfg)
     p = f.params
     fitted = [math.radians(p["speed_dps"]["value"]), p["accel_limit"]["value"], p["latency_s"]["value"],
               p["d1"]["value"], math.radians(p["gyro_bias_dps"]["value"]), p["c"]["value"]]
@@ -128,8 +150,34 @@ def predict(k: int, seed: int, seconds: float, tmp: Path) -> dict:
             "identified_over_default": err["identified"] / err["default"]}
 
 
+def predict(k: int, seed: int, seconds: float, tmp: Path) -> dict:
+    """Fit on one excitation, predict another of the same twin."""
+    from acrolearn.config.rig import learn_config, load_settings
+    from acrolearn.rig.identify import fit
+    from acrolearn.rig.identify_logs import read_logs
+    from acrolearn.rig.identify_twin import draw, record
+
+    rs = load_settings()
+    cfg = learn_config(rs)
+    over = draw(np.random.default_rng([seed, k]), rs)
+    truth = record(tmp / f"p{k}-fit", over, seconds=seconds, seed=k)
+    f = fit(read_logs([tmp / f"p{k}-fit" / "steps.jsonl"], rs, cfg), rs, cfg)
+    return held_out(k, f, truth, over, rs, cfg, seconds, tmp)
+
+
+def predict_summary(rows: list[dict]) -> dict:
+    it = np.array([r["identified_over_true"] for r in rows])
+    idf = np.array([r["identified_over_default"] for r in rows])
+    return {"draws": len(rows), "identified_over_true_max": float(it.max()), "identified_over_true_median":
+            float(np.median(it)), "identified_over_default_max": float(idf.max()),
+            "identified_over_default_median": float(np.median(idf))}
+
+
 def summary(recs: list[dict]) -> dict:
     out = {}
+    out["coverage_2se_by_method"] = {
+        m: {name: float(np.mean([abs(r["params"][name]["err"]) <= 2 * r["se_methods"][m][name] for r in recs]))
+            for name in TOL} for m in SE_METHODS}
     for name in TOL:
         rows = [r["params"][name] for r in recs]
         z = np.array([abs(x["err"]) / x["se"] if x["se"] > 0 else np.inf for x in rows])
@@ -141,29 +189,46 @@ def summary(recs: list[dict]) -> dict:
     out["draws"] = len(recs)
     out["fit_seconds_max"] = max(r["fit_s"] for r in recs)
     out["fit_seconds_median"] = float(np.median([r["fit_s"] for r in recs]))
+    if any("predict" in r for r in recs):
+        out["predict"] = predict_summary([r["predict"] for r in recs if "predict" in r])
     return out
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--draws", type=int, default=50)
+    ap.add_argument("--start", type=int, default=0, help="first draw (shards: --start 25 --draws 25 --out ...)")
+    ap.add_argument("--keep", help="also save each draw's window scores and information here (npz)")
+    ap.add_argument("--predict-too", action="store_true",
+                    help="also the held-out 2 s-ahead prediction of every draw (one more excitation each)")
+    ap.add_argument("--merge", nargs="+", help="instead: merge these result files (shards) into --out")
     ap.add_argument("--seed", type=int, default=2026)
     ap.add_argument("--seconds", type=float, default=100.0, help="excitation per draw [s] (the log is a few s more)")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "identify.json"))
     ap.add_argument("--predict", type=int, default=0, help="instead: held-out 2 s-ahead prediction on N draws")
     args = ap.parse_args(argv)
+    if args.merge:
+        recs = sorted((r for f in args.merge for r in json.loads(Path(f).read_text())["draws"]),
+                      key=lambda r: r["draw"])
+        Path(args.out).write_text(json.dumps({"summary": summary(recs), "draws": recs}, indent=1) + "\n")
+        rows = [r["predict"] for r in recs if "predict" in r]
+        if rows:  # the held-out predictions of --predict-too, as --predict writes them
+            Path(args.out).with_name("identify-predict.json").write_text(
+                json.dumps({"summary": predict_summary(rows), "predict": rows}, indent=1) + "\n")
+        print(json.dumps(summary(recs), indent=2))
+        return 0
     if args.predict:
         with tempfile.TemporaryDirectory(prefix="acrolearn-bench-predict-") as tmp:
             rows = []
-            for k in range(args.predict):
+            for k in range(args.start, args.start + args.predict):
                 rows.append(predict(k, args.seed + 1, args.seconds, Path(tmp)))
                 print(json.dumps(rows[-1]), flush=True)
-        Path(args.out).write_text(json.dumps({"predict": rows}, indent=1) + "\n")
+        Path(args.out).write_text(json.dumps({"summary": predict_summary(rows), "predict": rows}, indent=1) + "\n")
         return 0
     recs = []
     with tempfile.TemporaryDirectory(prefix="acrolearn-bench-identify-") as tmp:
-        for k in range(args.draws):
-            rec = one(k, args.seed, args.seconds, Path(tmp))
+        for k in range(args.start, args.start + args.draws):
+            rec = one(k, args.seed, args.seconds, Path(tmp), args.keep, args.predict_too)
             recs.append(rec)
             print(json.dumps({"draw": k, "fit_s": rec["fit_s"], **{n: round(p["err"] / p["se"], 2)
                                                                     for n, p in rec["params"].items()}}), flush=True)

@@ -151,3 +151,33 @@ def test_rig_learn_raw_imu_logs_every_sample_and_servo_write(tmp_path, capsys):
     assert len(steps) == 30 and len(imu) >= 300 and any(r["type"] == "servo" for r in recs)
     assert all(len(r["g"]) == 3 and len(r["a"]) == 3 for r in imu)
     assert np.all(np.diff([r["t"] for r in imu]) > 0)
+
+
+def test_jackknife_standard_errors_cover_a_fit_whose_information_sits_in_few_windows():
+    """A linear shooting-window problem (six shared parameters, two states per window) whose
+    first parameter is seen in three of 40 windows only: the jackknife's +-2 SE covers the truth
+    far more often than the sandwich over windows (which under-covers it), and about 95 % of
+    the time for the parameters that every window shows."""
+    from acrolearn.rig.identify import hac_cov, jackknife_cov, window_scores
+
+    rng = np.random.default_rng(7)
+    nk, m = 40, 30
+    win = np.repeat(np.arange(nk), m)
+    G = rng.normal(size=(nk * m, 6))
+    G[win >= 3, 0] = 0.0  # parameter 0: information from windows 0-2 only
+    J = np.zeros((nk * m, 6 + 2 * nk))
+    J[:, :6] = G
+    for k in range(nk):
+        J[win == k, 6 + 2 * k:8 + 2 * k] = rng.normal(size=(m, 2))
+    cover = {"jk": [], "nw": []}
+    Jp = np.linalg.pinv(J)
+    for _ in range(200):
+        e = rng.normal(size=nk * m) * np.repeat(rng.uniform(0.5, 2.0, nk), m)
+        x = Jp @ e
+        th = x[:6]
+        s, info = window_scores(J, e - J @ x, win)
+        for name, cov in (("jk", jackknife_cov(s, info, 1)), ("nw", hac_cov(s, info, 0))):
+            cover[name].append(np.abs(th) <= 2 * np.sqrt(np.diag(cov)))
+    jk, nw = np.mean(cover["jk"], axis=0), np.mean(cover["nw"], axis=0)
+    assert 0.84 <= jk[0] <= 0.99 and nw[0] < jk[0] - 0.05, (jk, nw)
+    assert np.all((jk[1:] > 0.9) & (jk[1:] <= 0.995)), jk

@@ -8,12 +8,14 @@ with its own initial (theta, theta_d).  The parameters: servo cruise speed and a
 limit, latency, d1, the gyro bias, and the link-1 coefficient
 c = (m1 lc1 + m2 l1 - m2 lc2) g / M11(pi) behind c_exp (the small-swing gravity coefficient
 with the elbow folded, :func:`acrolearn.rig.calibration.model_c`), which the twin realises
-through the flywheel inertia J_SR.  Standard errors are the sandwich estimate
-(J'J)^-1 S (J'J)^-1 from the Jacobian, S the window scores' covariance with Bartlett-weighted
-neighbouring windows (Newey-West over windows): residuals that are correlated within a
-window, or between neighbouring ones (the gyro bias walks), widen them.  A parameter whose
-standard error exceeds :data:`UNDETERMINED` is reported as not determined and keeps its
-starting value.
+through the flywheel inertia J_SR.  Standard errors come from the delete-a-block jackknife
+over the shooting windows (:func:`jackknife_cov`: blocks of :data:`BLOCK_WINDOWS` neighbouring
+windows, so that residuals correlated within a window or between neighbours, e.g. the gyro
+bias's walk, count once per block), each leave-out estimate one Gauss-Newton step from the
+fit on the Jacobian with the windows' states profiled out; :func:`hac_cov` is the sandwich
+alternative (Newey-West over windows, fixed or Andrews' automatic bandwidth) that
+benchmarks/bench_identify.py compares it with.  A parameter whose standard error exceeds
+:data:`UNDETERMINED` is reported as not determined and keeps its starting value.
 """
 
 from __future__ import annotations
@@ -46,6 +48,8 @@ class Fit:
     cost: float
     series: dict = field(default_factory=dict)  # t, measured, simulated, elbow (for the figures)
     undetermined: list = field(default_factory=list)  # parameters kept at their starting values
+    scores: np.ndarray | None = None  # per window: the profiled score of the six parameters (window_scores)
+    info: np.ndarray | None = None  # per window: their profiled information
 
 
 class Model:
@@ -103,22 +107,68 @@ def _window_of_rows(d: Data, mask: np.ndarray) -> np.ndarray:
     return k[mask]
 
 
-def sandwich_se(J: np.ndarray, r: np.ndarray, window: np.ndarray, lags: int = 2) -> np.ndarray:
-    """Standard errors: (J'J)^-1 S (J'J)^-1, S from the windows' scores J_k' r_k with Bartlett
-    weights over ``lags`` neighbouring windows (Newey-West over windows)."""
-    A = J.T @ J
-    Ainv = np.linalg.pinv(A)
+#: consecutive shooting windows deleted together by the jackknife (neighbours share the gyro bias's walk)
+BLOCK_WINDOWS = 2
+
+
+def window_scores(J: np.ndarray, r: np.ndarray, window: np.ndarray, n_global: int = 6):
+    """Per window k: the score s_k = Jt_k' r_k and the information Jt_k' Jt_k of the global
+    parameters, Jt_k the window's global Jacobian columns with its own two state columns
+    projected out (the states profiled away, as the fit's normal equations do)."""
     nk = int(window.max()) + 1
-    scores = np.zeros((nk, J.shape[1]))
-    np.add.at(scores, window, J * r[:, None])
-    S = scores.T @ scores
-    for lag in range(1, lags + 1):
+    s = np.zeros((nk, n_global))
+    info = np.zeros((nk, n_global, n_global))
+    for k in range(nk):
+        rows = window == k
+        G = J[rows, :n_global]
+        C = J[rows, n_global + 2 * k:n_global + 2 * k + 2]
+        Gt = G - C @ np.linalg.lstsq(C, G, rcond=None)[0]
+        s[k] = Gt.T @ r[rows]
+        info[k] = Gt.T @ Gt
+    return s, info
+
+
+def jackknife_cov(s: np.ndarray, info: np.ndarray, block: int = BLOCK_WINDOWS) -> np.ndarray:
+    """Delete-a-block jackknife over shooting windows (blocks of ``block`` consecutive windows,
+    Kuensch 1989), each leave-out estimate one Gauss-Newton step from the fit,
+    delta_b = (A - A_b)^-1 s_b (A the profiled information, the linearised CR3 estimator):
+    cov = (B-1)/B sum_b (delta_b - mean)(delta_b - mean)'.  A window that carries much of a
+    parameter's information (a servo that reached its cruise speed in a few steps only) moves
+    its leave-out estimate by more than its score alone says: the sandwich misses that."""
+    nk = s.shape[0]
+    groups = np.arange(nk) // block
+    nb = int(groups.max()) + 1
+    A = info.sum(axis=0)
+    deltas = np.zeros((nb, s.shape[1]))
+    for b in range(nb):
+        sel = groups == b
+        deltas[b] = np.linalg.pinv(A - info[sel].sum(axis=0)) @ s[sel].sum(axis=0)
+    dev = deltas - deltas.mean(axis=0)
+    return (nb - 1.0) / nb * dev.T @ dev
+
+
+def hac_cov(s: np.ndarray, info: np.ndarray, lags: float | None = None) -> np.ndarray:
+    """Sandwich A^-1 S A^-1 with S the window scores' Bartlett-weighted (Newey-West) long-run
+    covariance; ``lags`` None: Andrews' (1991) automatic bandwidth from AR(1) fits of the
+    scores (1.1447 (alpha(1) n)^(1/3))."""
+    nk = s.shape[0]
+    if lags is None:
+        num = den = 0.0
+        for z in s.T:
+            rho = float(np.clip(np.dot(z[1:], z[:-1]) / max(np.dot(z[:-1], z[:-1]), 1e-300), -0.97, 0.97))
+            sig2 = float(np.mean((z[1:] - rho * z[:-1]) ** 2)) if nk > 1 else 0.0
+            num += 4 * rho ** 2 * sig2 ** 2 / ((1 - rho) ** 6 * (1 + rho) ** 2)
+            den += sig2 ** 2 / (1 - rho) ** 4
+        lags = 1.1447 * (num / max(den, 1e-300) * nk) ** (1 / 3)
+    S = s.T @ s
+    for lag in range(1, min(nk, int(math.ceil(lags)) + 1)):
         w = 1.0 - lag / (lags + 1.0)
-        C = scores[:-lag].T @ scores[lag:]
+        if w <= 0:
+            break
+        C = s[:-lag].T @ s[lag:]
         S += w * (C + C.T)
-    dof = max(1.0, nk / max(1.0, nk - 1.0))
-    cov = dof * Ainv @ S @ Ainv
-    return np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    Ainv = np.linalg.pinv(info.sum(axis=0))
+    return nk / max(1.0, nk - 1.0) * Ainv @ S @ Ainv
 
 
 #: a parameter whose standard error exceeds this (relative to its value for RELATIVE ones) is not
@@ -129,6 +179,13 @@ RELATIVE = ("speed_dps", "accel_limit", "d1", "c")
 
 #: starting values of c tried, as factors of the settings' c (the best fit of the windows' states wins)
 C_STARTS = (1.0, 0.8, 1.25, 0.7, 1.4)
+
+#: starts tried out of a local minimum (see _escape): (index of speed or acceleration limit, factor)
+SERVO_STARTS = ((0, 1.1), (0, 0.9), (1, 1.1), (1, 0.9), (0, 1.25), (0, 0.8))
+
+#: the solver's finite-difference step (relative, scipy's diff_step) and its restarts (see fit)
+DIFF_STEP = 1e-4
+RESTARTS = 4
 
 #: central-difference steps of the Jacobian behind the standard errors: (v, a, L, d1, b, c), window states
 JAC_STEPS = (1e-3, 1e-2, 2e-4, 2e-5, 1e-4, 1e-3, 1e-4)
@@ -156,6 +213,30 @@ def _jacobian(model: Model, x: np.ndarray) -> np.ndarray:
         col = (model.residuals(xp) - model.residuals(xm)) / (2 * h)
         J[np.arange(r0.size), 6 + 2 * rows + off] = col
     return J
+
+
+def _escape(model, res, states, full, lo, hi):
+    """Out of a local minimum of the servo's parameters: a servo that reaches its cruise speed
+    in few of the log's steps leaves the fit a valley in speed (and acceleration) with more
+    than one floor.  Each of :data:`SERVO_STARTS` scales the fitted speed or acceleration
+    limit; the windows' states are re-fitted alone under it (cheap); the best start that
+    lowers the cost is fitted in full, and kept where the full fit ends lower."""
+    for _ in range(2):
+        best = None
+        for j, f in SERVO_STARTS:
+            xg = res.x.copy()
+            xg[j] = float(np.clip(xg[j] * f, lo[j], hi[j]))
+            rw = states(xg, 15)
+            if rw.cost < res.cost * (1.0 - 1e-3) and (best is None or rw.cost < best[0]):
+                xg[6:] = rw.x
+                best = (rw.cost, xg)
+        if best is None:
+            return res
+        r1 = full(best[1])
+        if r1.cost >= res.cost * (1.0 - 1e-6):
+            return res
+        res = r1
+    return res
 
 
 def fit(sessions: list[Session], rs, cfg, window_s: float = 2.0, hmax: float = 0.005) -> Fit:
@@ -206,13 +287,32 @@ def fit(sessions: list[Session], rs, cfg, window_s: float = 2.0, hmax: float = 0
             best = (rw.cost, xg[5], rw.x)
     x0[5], x0[6:] = best[1], best[2]
     x0[6:] = states(x0, 50).x
-    res = least_squares(model.residuals, x0, jac_sparsity=S, bounds=(lo_all, hi_all), x_scale=scale,
-                        method="trf", max_nfev=200, xtol=1e-10, ftol=1e-10)
+    # finite differences with steps of DIFF_STEP, not the solver's ~1e-8: the re-simulation has
+    # branch points (a segment reaching its cruise speed or not, the RK4 sub-step count of a piece),
+    # and a tiny step that lands on one gives a Jacobian column that is meaningless, the trust
+    # region collapses and the solver stops (xtol) far from the minimum; a restart from where it
+    # stopped, with a fresh trust region, until the cost no longer falls
+    res = None
+    for _ in range(RESTARTS):
+        r0 = least_squares(model.residuals, x0, jac_sparsity=S, bounds=(lo_all, hi_all), x_scale=scale,
+                           method="trf", max_nfev=200, xtol=1e-10, ftol=1e-10, diff_step=DIFF_STEP)
+        done = res is not None and r0.cost > res.cost * (1.0 - 1e-6)
+        if res is None or r0.cost < res.cost:
+            res = r0
+        if done:
+            break
+        x0 = res.x
+    res = _escape(model, res, states, lambda z: least_squares(
+        model.residuals, z, jac_sparsity=S, bounds=(lo_all, hi_all), x_scale=scale, method="trf", max_nfev=200,
+        xtol=1e-10, ftol=1e-10, diff_step=DIFF_STEP), lo_all, hi_all)
     x = res.x
     r = model.residuals(x)
-    se = sandwich_se(_jacobian(model, x), r, _window_of_rows(d, model.mask))
+    scores, info = window_scores(_jacobian(model, x), r, _window_of_rows(d, model.mask))
+    se = np.sqrt(np.clip(np.diag(jackknife_cov(scores, info)), 0.0, None))
     pieces = model.run(x)
-    return _result(d, model, cfg, x, se, start, res, pieces)
+    out = _result(d, model, cfg, x, se, start, res, pieces)
+    out.scores, out.info = scores, info
+    return out
 
 
 def _result(d, model, cfg, x, se, start, res, pieces) -> Fit:

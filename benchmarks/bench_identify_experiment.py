@@ -1,0 +1,117 @@
+"""The identified twin's ``reproduce experiment`` against the true and the default twin.
+
+    nice -n 10 python benchmarks/bench_identify_experiment.py --batches 2 --runs 2
+
+One seeded "rig": a twin with drawn non-default parameters
+(:func:`acrolearn.rig.identify_twin.draw`), written as a rig settings TOML (``true.toml``).
+Its ``rig excite`` log (100 s, IMU noise on, stripped of the truth) goes through
+``acrolearn rig identify``; then ``acrolearn reproduce experiment --only ICO_exp`` runs on
+(a) the true settings, (b) ``identified.toml``, (c) the default settings, in batches of
+``--runs`` runs (batch b: seeds b*runs...), interleaved so that each twin has as many runs
+as the others whenever the script is stopped.  Per run: the last 10 episodes' swing-up and
+hold reward and hold energy H~, and the first episode whose swing-up energy reaches the
+target.  Reported: per twin the mean over runs with its BCa interval, and the differences
+identified - true and default - true with theirs
+(:func:`acrolearn.analysis.intervals.bootstrap_interval`).  Writes
+benchmarks/results/identify-experiment.json after every batch; ``--work`` keeps the runs
+(a second start resumes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+METRICS = ("swingup_reward", "hold_reward", "hold_energy", "episodes_to_target")
+
+
+def _cli(*args: str) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")}
+    p = subprocess.run([sys.executable, "-m", "acrolearn", *args, "--json"], capture_output=True, text=True, env=env)
+    if p.returncode != 0:
+        raise SystemExit(f"acrolearn {' '.join(args)}: exit {p.returncode}: {p.stderr.strip()[-400:]}")
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def _per_run(out: Path, target: float) -> list[dict]:
+    s = json.loads((out / "summary.json").read_text())["experiments"]["ICO_exp"]
+    rows: dict[int, list[dict]] = {}
+    with open(out / "ICO_exp" / "episodes.csv") as fh:
+        for r in csv.DictReader(fh):
+            rows.setdefault(int(r["run"]), []).append(r)
+    runs = []
+    for i, run in enumerate(sorted(rows)):
+        e = [float(r["swingup_energy"]) for r in rows[run]]
+        hit = next((k + 1 for k, v in enumerate(e) if v >= target), len(e) + 1)
+        runs.append({"seed": int(rows[run][0]["seed"]), "episodes_to_target": hit,
+                     **{k: s["last10"][k]["per_run"][i] for k in METRICS[:3]}})
+    return runs
+
+
+def _intervals(res: dict) -> dict:
+    from acrolearn.analysis.intervals import bootstrap_interval, mean_interval
+
+    out = {}
+    for m in METRICS:
+        x = {k: np.array([r[m] for r in v], float) for k, v in res.items()}
+        o = {k: mean_interval(v) for k, v in x.items()}
+        for k in ("identified", "default"):
+            if min(x[k].size, x["true"].size) >= 2:
+                lo, hi = bootstrap_interval([x[k], x["true"]], lambda a, b, axis=-1: a.mean(axis) - b.mean(axis))
+                o[f"{k}_minus_true"] = {"diff": float(x[k].mean() - x["true"].mean()), "low": float(lo),
+                                        "high": float(hi)}
+        out[m] = o
+    return out
+
+
+def main(argv=None) -> int:
+    import tomli_w
+
+    from acrolearn.config.rig import learn_config, load_settings
+    from acrolearn.rig.identify_twin import draw, record
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seed", type=int, default=2027)
+    ap.add_argument("--batches", type=int, default=2)
+    ap.add_argument("--runs", type=int, default=2, help="runs per batch and twin")
+    ap.add_argument("--work", default="/tmp/acrolearn-bench-identify-experiment")
+    ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "identify-experiment.json"))
+    args = ap.parse_args(argv)
+    work = Path(args.work)
+    work.mkdir(parents=True, exist_ok=True)
+    rs = load_settings()
+    over = draw(np.random.default_rng([args.seed, 0]), rs)
+    true_toml = work / "true.toml"
+    true_toml.write_text(tomli_w.dumps(load_settings(None, over).to_dict()))
+    if not (work / "excite" / "steps.jsonl").exists():
+        record(work / "excite", over, seconds=100.0, seed=args.seed)
+    if not (work / "ident" / "identified.toml").exists():
+        ident = _cli("rig", "identify", "--log", str(work / "excite" / "steps.jsonl"), "--out", str(work / "ident"))
+        (work / "ident.json").write_text(json.dumps(ident))
+    ident = json.loads((work / "ident.json").read_text())
+    target = learn_config(rs).task.target
+    configs = {"true": str(true_toml), "identified": str(work / "ident" / "identified.toml"), "default": None}
+    res: dict[str, list] = {k: [] for k in configs}
+    for b in range(args.batches):
+        for name, conf in configs.items():
+            out = work / f"{name}-{b}"
+            if not (out / "summary.json").exists():
+                _cli("reproduce", "experiment", "--only", "ICO_exp", "--runs", str(args.runs), "--seed",
+                     str(b * args.runs), "--workers", "1", "--out", str(out), *(["--config", conf] if conf else []))
+            res[name] += _per_run(out, target)
+        doc = {"drawn": over, "identified": ident.get("params", ident), "target": target, "runs": res,
+               "intervals": _intervals(res) if b >= 0 and len(res["true"]) >= 2 else None}
+        Path(args.out).write_text(json.dumps(doc, indent=1, default=float) + "\n")
+        print(json.dumps({"batch": b, "runs_per_twin": len(res["true"])}), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -110,32 +110,47 @@ def _bad(tmp_path, log, capsys, *extra):
     return err
 
 
-def test_bad_logs_are_refused_in_one_line_with_nothing_written(drawn, tmp_path, capsys):
-    log, _ = drawn
-    lines = Path(log).read_text().splitlines(keepends=True)
-    empty = tmp_path / "empty.jsonl"
-    empty.write_text("")
-    assert "is empty" in _bad(tmp_path, empty, capsys)
-    cut = tmp_path / "cut.jsonl"
-    cut.write_text("".join(lines[:500]) + lines[500][: len(lines[500]) // 2])
-    assert "truncated mid-line" in _bad(tmp_path, cut, capsys)
-    other = tmp_path / "other.jsonl"
+def _empty(lines):
+    return ""
+
+
+def _cut(lines):
+    return "".join(lines[:500]) + lines[500][: len(lines[500]) // 2]
+
+
+def _other_rig(lines):
     head = json.loads(lines[0])
     head["rig_settings"]["imu"]["radius"] = 0.05
-    other.write_text(json.dumps(head) + "\n" + "".join(lines[1:]))
-    assert "another rig configuration (imu.radius" in _bad(tmp_path, other, capsys)
-    assert "another rig configuration (servo.neutral_deg" in _bad(tmp_path, log, capsys, "--set",
-                                                                    "servo.neutral_deg=170")
-    still = tmp_path / "still.jsonl"
+    return json.dumps(head) + "\n" + "".join(lines[1:])
+
+
+def _still(lines):
     recs = [json.loads(ln) for ln in lines]
     for r in recs:
         if r["type"] == "servo":
             r["u_deg"] = 180.0
-    still.write_text("".join(json.dumps(r) + "\n" for r in recs))
-    assert "no excitation" in _bad(tmp_path, still, capsys)
-    noraw = tmp_path / "noraw.jsonl"
-    noraw.write_text("".join(ln for ln in lines if '"type":"imu"' not in ln))
-    assert "no raw IMU samples" in _bad(tmp_path, noraw, capsys)
+    return "".join(json.dumps(r) + "\n" for r in recs)
+
+
+def _no_raw(lines):
+    return "".join(ln for ln in lines if '"type":"imu"' not in ln)
+
+
+@pytest.mark.parametrize("make, says", [(_empty, "is empty"), (_cut, "truncated mid-line"),
+                                        (_other_rig, "another rig configuration (imu.radius"),
+                                        (_still, "no excitation"), (_no_raw, "no raw IMU samples")],
+                         ids=["empty", "truncated", "other-rig", "no-excitation", "no-raw"])
+def test_a_bad_log_is_refused_in_one_line_with_nothing_written(drawn, tmp_path, capsys, make, says):
+    log, _ = drawn
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text(make(Path(log).read_text().splitlines(keepends=True)))
+    assert says in _bad(tmp_path, bad, capsys)
+
+
+def test_bad_options_are_refused_in_one_line_with_nothing_written(drawn, tmp_path, capsys):
+    log, _ = drawn
+    assert "another rig configuration (servo.neutral_deg" in _bad(tmp_path, log, capsys, "--set",
+                                                                    "servo.neutral_deg=170")
     assert "--window" in _bad(tmp_path, log, capsys, "--window", "0")
 
 

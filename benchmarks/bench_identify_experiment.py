@@ -7,14 +7,15 @@ One seeded "rig": a twin with drawn non-default parameters
 Its ``rig excite`` log (100 s, IMU noise on, stripped of the truth) goes through
 ``acrolearn rig identify``; then ``acrolearn reproduce experiment --only ICO_exp`` runs on
 (a) the true settings, (b) ``identified.toml``, (c) the default settings, in batches of
-``--runs`` runs (batch b: seeds b*runs...), interleaved so that each twin has as many runs
-as the others whenever the script is stopped.  Per run: the last 10 episodes' swing-up and
-hold reward and hold energy H~, and the first episode whose swing-up energy reaches the
-target.  Reported: per twin the mean over runs with its BCa interval, and the differences
-identified - true and default - true with theirs
-(:func:`acrolearn.analysis.intervals.bootstrap_interval`).  Writes
-benchmarks/results/identify-experiment.json after every batch; ``--work`` keeps the runs
-(a second start resumes).
+``--runs`` runs (batch b: seeds b*runs..., folder ``{twin}-s{b*runs}``), interleaved so
+that each twin has as many runs as the others whenever the script is stopped;
+``--batches 0`` collects the finished folders (e.g. of single-run invocations started side
+by side).  Per run: the last 10 episodes' swing-up and hold reward and hold energy H~, and
+the first episode whose swing-up energy reaches the target.  Reported: per twin the mean over
+runs with its BCa interval, and the differences identified - true and default - true with
+theirs (:func:`acrolearn.analysis.intervals.bootstrap_interval`).  Writes
+benchmarks/results/identify-experiment.json after every batch; ``--work`` keeps the runs (a
+second start resumes).
 """
 
 from __future__ import annotations
@@ -71,6 +72,23 @@ def _intervals(res: dict) -> dict:
     return out
 
 
+def _write(work: Path, configs: dict, over: dict, ident: dict, target: float, dest: str) -> None:
+    """Every finished ``{twin}-s{seed}`` folder's runs (the first of each seed), with intervals."""
+    res: dict[str, list] = {}
+    for name in configs:
+        seen: dict[int, dict] = {}
+        for out in sorted(work.glob(f"{name}-s*")):
+            if (out / "summary.json").exists():
+                for r in _per_run(out, target):
+                    seen.setdefault(r["seed"], r)
+        res[name] = [seen[k] for k in sorted(seen)]
+    ok = all(len(v) >= 2 for v in res.values())
+    doc = {"drawn": over, "identified": ident.get("params", ident), "target": target, "runs": res,
+           "intervals": _intervals(res) if ok else None}
+    Path(dest).write_text(json.dumps(doc, indent=1, default=float) + "\n")
+    print(json.dumps({"runs_per_twin": {k: len(v) for k, v in res.items()}}), flush=True)
+
+
 def main(argv=None) -> int:
     import tomli_w
 
@@ -79,7 +97,7 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seed", type=int, default=2027)
-    ap.add_argument("--batches", type=int, default=2)
+    ap.add_argument("--batches", type=int, default=2, help="0: only collect the finished runs in --work")
     ap.add_argument("--runs", type=int, default=2, help="runs per batch and twin")
     ap.add_argument("--work", default="/tmp/acrolearn-bench-identify-experiment")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "identify-experiment.json"))
@@ -98,18 +116,16 @@ def main(argv=None) -> int:
     ident = json.loads((work / "ident.json").read_text())
     target = learn_config(rs).task.target
     configs = {"true": str(true_toml), "identified": str(work / "ident" / "identified.toml"), "default": None}
-    res: dict[str, list] = {k: [] for k in configs}
     for b in range(args.batches):
         for name, conf in configs.items():
-            out = work / f"{name}-{b}"
+            seed = b * args.runs
+            out = work / f"{name}-s{seed}"
             if not (out / "summary.json").exists():
-                _cli("reproduce", "experiment", "--only", "ICO_exp", "--runs", str(args.runs), "--seed",
-                     str(b * args.runs), "--workers", "1", "--out", str(out), *(["--config", conf] if conf else []))
-            res[name] += _per_run(out, target)
-        doc = {"drawn": over, "identified": ident.get("params", ident), "target": target, "runs": res,
-               "intervals": _intervals(res) if b >= 0 and len(res["true"]) >= 2 else None}
-        Path(args.out).write_text(json.dumps(doc, indent=1, default=float) + "\n")
-        print(json.dumps({"batch": b, "runs_per_twin": len(res["true"])}), flush=True)
+                _cli("reproduce", "experiment", "--only", "ICO_exp", "--runs", str(args.runs), "--seed", str(seed),
+                     "--workers", "1", "--out", str(out), *(["--config", conf] if conf else []))
+        _write(work, configs, over, ident, target, args.out)
+    if args.batches == 0:
+        _write(work, configs, over, ident, target, args.out)
     return 0
 
 

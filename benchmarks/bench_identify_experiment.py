@@ -99,6 +99,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=2027)
     ap.add_argument("--batches", type=int, default=2, help="0: only collect the finished runs in --work")
     ap.add_argument("--runs", type=int, default=2, help="runs per batch and twin")
+    ap.add_argument("--episodes", type=int, help="episodes per run (default: the experiment's, 100)")
     ap.add_argument("--work", default="/tmp/acrolearn-bench-identify-experiment")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "identify-experiment.json"))
     args = ap.parse_args(argv)
@@ -122,7 +123,8 @@ def main(argv=None) -> int:
             out = work / f"{name}-s{seed}"
             if not (out / "summary.json").exists():
                 _cli("reproduce", "experiment", "--only", "ICO_exp", "--runs", str(args.runs), "--seed", str(seed),
-                     "--workers", "1", "--out", str(out), *(["--config", conf] if conf else []))
+                     "--workers", "1", "--out", str(out), *(["--config", conf] if conf else []),
+                     *(["--episodes", str(args.episodes)] if args.episodes else []))
         _write(work, configs, over, ident, target, args.out)
     if args.batches == 0:
         _write(work, configs, over, ident, target, args.out)

@@ -110,32 +110,47 @@ def _bad(tmp_path, log, capsys, *extra):
     return err
 
 
-def test_bad_logs_are_refused_in_one_line_with_nothing_written(drawn, tmp_path, capsys):
-    log, _ = drawn
-    lines = Path(log).read_text().splitlines(keepends=True)
-    empty = tmp_path / "empty.jsonl"
-    empty.write_text("")
-    assert "is empty" in _bad(tmp_path, empty, capsys)
-    cut = tmp_path / "cut.jsonl"
-    cut.write_text("".join(lines[:500]) + lines[500][: len(lines[500]) // 2])
-    assert "truncated mid-line" in _bad(tmp_path, cut, capsys)
-    other = tmp_path / "other.jsonl"
+def _empty(lines):
+    return ""
+
+
+def _cut(lines):
+    return "".join(lines[:500]) + lines[500][: len(lines[500]) // 2]
+
+
+def _other_rig(lines):
     head = json.loads(lines[0])
     head["rig_settings"]["imu"]["radius"] = 0.05
-    other.write_text(json.dumps(head) + "\n" + "".join(lines[1:]))
-    assert "another rig configuration (imu.radius" in _bad(tmp_path, other, capsys)
-    assert "another rig configuration (servo.neutral_deg" in _bad(tmp_path, log, capsys, "--set",
-                                                                    "servo.neutral_deg=170")
-    still = tmp_path / "still.jsonl"
+    return json.dumps(head) + "\n" + "".join(lines[1:])
+
+
+def _still(lines):
     recs = [json.loads(ln) for ln in lines]
     for r in recs:
         if r["type"] == "servo":
             r["u_deg"] = 180.0
-    still.write_text("".join(json.dumps(r) + "\n" for r in recs))
-    assert "no excitation" in _bad(tmp_path, still, capsys)
-    noraw = tmp_path / "noraw.jsonl"
-    noraw.write_text("".join(ln for ln in lines if '"type":"imu"' not in ln))
-    assert "no raw IMU samples" in _bad(tmp_path, noraw, capsys)
+    return "".join(json.dumps(r) + "\n" for r in recs)
+
+
+def _no_raw(lines):
+    return "".join(ln for ln in lines if '"type":"imu"' not in ln)
+
+
+@pytest.mark.parametrize("make, says", [(_empty, "is empty"), (_cut, "truncated mid-line"),
+                                        (_other_rig, "another rig configuration (imu.radius"),
+                                        (_still, "no excitation"), (_no_raw, "no raw IMU samples")],
+                         ids=["empty", "truncated", "other-rig", "no-excitation", "no-raw"])
+def test_a_bad_log_is_refused_in_one_line_with_nothing_written(drawn, tmp_path, capsys, make, says):
+    log, _ = drawn
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text(make(Path(log).read_text().splitlines(keepends=True)))
+    assert says in _bad(tmp_path, bad, capsys)
+
+
+def test_bad_options_are_refused_in_one_line_with_nothing_written(drawn, tmp_path, capsys):
+    log, _ = drawn
+    assert "another rig configuration (servo.neutral_deg" in _bad(tmp_path, log, capsys, "--set",
+                                                                    "servo.neutral_deg=170")
     assert "--window" in _bad(tmp_path, log, capsys, "--window", "0")
 
 
@@ -151,3 +166,33 @@ def test_rig_learn_raw_imu_logs_every_sample_and_servo_write(tmp_path, capsys):
     assert len(steps) == 30 and len(imu) >= 300 and any(r["type"] == "servo" for r in recs)
     assert all(len(r["g"]) == 3 and len(r["a"]) == 3 for r in imu)
     assert np.all(np.diff([r["t"] for r in imu]) > 0)
+
+
+def test_jackknife_standard_errors_cover_a_fit_whose_information_sits_in_few_windows():
+    """A linear shooting-window problem (six shared parameters, two states per window) whose
+    first parameter is seen in three of 40 windows only: the jackknife's +-2 SE covers the truth
+    far more often than the sandwich over windows (which under-covers it), and about 95 % of
+    the time for the parameters that every window shows."""
+    from acrolearn.rig.identify import hac_cov, jackknife_cov, window_scores
+
+    rng = np.random.default_rng(7)
+    nk, m = 40, 30
+    win = np.repeat(np.arange(nk), m)
+    G = rng.normal(size=(nk * m, 6))
+    G[win >= 3, 0] = 0.0  # parameter 0: information from windows 0-2 only
+    J = np.zeros((nk * m, 6 + 2 * nk))
+    J[:, :6] = G
+    for k in range(nk):
+        J[win == k, 6 + 2 * k:8 + 2 * k] = rng.normal(size=(m, 2))
+    cover = {"jk": [], "nw": []}
+    Jp = np.linalg.pinv(J)
+    for _ in range(200):
+        e = rng.normal(size=nk * m) * np.repeat(rng.uniform(0.5, 2.0, nk), m)
+        x = Jp @ e
+        th = x[:6]
+        s, info = window_scores(J, e - J @ x, win)
+        for name, cov in (("jk", jackknife_cov(s, info, 1)), ("nw", hac_cov(s, info, 0))):
+            cover[name].append(np.abs(th) <= 2 * np.sqrt(np.diag(cov)))
+    jk, nw = np.mean(cover["jk"], axis=0), np.mean(cover["nw"], axis=0)
+    assert 0.84 <= jk[0] <= 0.99 and nw[0] < jk[0] - 0.05, (jk, nw)
+    assert np.all((jk[1:] > 0.9) & (jk[1:] <= 0.995)), jk

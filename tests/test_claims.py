@@ -109,6 +109,19 @@ def test_load_claims_errors_name_the_claim(tmp_path):
         C.load_claims(write("[[claims]\n"))
 
 
+def test_fewer_than_three_runs_is_undecided_however_far_the_runs_lie():
+    """Two runs give a bootstrap interval that is their range (every resample is one run or their
+    mean): no verdict rests on it, however clear it looks; three runs do give one."""
+    data = {"good": {"lc": _lc(-1.0, seed=1, runs=2)}, "bad": {"lc": _lc(-6.0, seed=2, runs=2)},
+            "good3": {"lc": _lc(-1.0, seed=1, runs=3)}, "bad3": {"lc": _lc(-6.0, seed=2, runs=3)}}
+    (r2,) = C.evaluate([_claim("c", "final('good') < final('bad')")], data, **FAST)
+    assert r2["verdict"] == "undecided" and r2["checks"][0]["low"] is None
+    assert r2["checks"][0]["estimate"] > 4  # the estimate is still reported
+    (r3,) = C.evaluate([_claim("c", "final('good3') < final('bad3')")], data, **FAST)
+    assert r3["verdict"] == "refuted"
+    assert C.MIN_RUNS == 3
+
+
 def test_metrics_on_crafted_curves_for_every_resample():
     lc = np.array([[-10.0] * 10 + [-2.0] * 80, [-10.0] * 10 + [-4.0] * 80])  # 2 runs x 90
     ex = np.zeros_like(lc)

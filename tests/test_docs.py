@@ -535,7 +535,9 @@ def _same(shown: str, value) -> bool:
     shown = shown.strip().strip("`").strip('"')
     if isinstance(value, (tuple, list)):
         return [x.strip().strip('"`') for x in shown.strip("[]").split(",")] == [str(v) for v in value]
-    if isinstance(value, bool) or isinstance(value, str):
+    if isinstance(value, bool):  # as a TOML file writes it
+        return shown == str(value).lower()
+    if isinstance(value, str):
         return shown == str(value)
     return float(shown.replace(",", "")) == float(value)
 

@@ -270,3 +270,25 @@ def test_classification_is_by_class(tmp_path):
     assert "locked" not in str(e)
     assert "locked" in str(_classify(duckdb.IOException('Could not set lock on file "x": Conflicting lock is held '
                                                         "in python (PID 1)"), p))
+
+
+def test_a_file_that_duckdb_shortened_is_not_called_truncated(real_db, tmp_path, capsys):
+    """A checkpoint cuts free blocks off the end of the file and leaves the header's block count as
+    it was: the file is then shorter than total_blocks x block_size and still whole.  Only blocks
+    in use count (a second write session in a row that frees the last blocks made it happen)."""
+    p = tmp_path / "shortened.duckdb"
+    p.write_bytes(real_db.read_bytes())
+    con = duckdb.connect(str(p))  # another session writes a large table and drops it
+    con.execute("CREATE TABLE scratch AS SELECT random() AS a, random() AS b FROM range(400000)")
+    con.execute("CHECKPOINT")
+    con.execute("DROP TABLE scratch")
+    con.close()
+    con = duckdb.connect(str(p), read_only=True)
+    row = con.execute("SELECT total_blocks, block_size FROM pragma_database_size()").fetchone()
+    con.close()
+    assert p.stat().st_size < row[0] * row[1]  # the case: DuckDB's own count exceeds the file
+    assert main(["study", "status", "mass", "--db", str(p)]) == 0, capsys.readouterr().err
+    b = p.read_bytes()  # and a file cut inside a block in use is still truncated
+    p.write_bytes(b[: len(b) - 30])
+    assert main(["study", "status", "mass", "--db", str(p)]) == 2
+    assert "truncated" in capsys.readouterr().err

@@ -14,7 +14,10 @@ Verdict rule (:data:`RULE`): Q gets a confidence interval over runs at level 1 -
   inside [-delta, delta]: any difference is smaller than the smallest one that matters;
 - else *holds* when the interval lies inside R;
 - else *refuted* when it lies wholly outside R (the opposite is shown);
-- else *undecided*; *no data* when a configuration it uses has no runs.
+- else *undecided*; *no data* when a configuration it uses has no runs.  A check with fewer
+  than :data:`MIN_RUNS` runs in a configuration it uses is *undecided*: with two runs every
+  bootstrap resample is one of them or their mean, so the interval is their range, far below
+  its nominal level.
 
 A claim is *refuted* when one of its checks is refuted, *reproduced* when all hold, *within
 the noise* when each holds or is within the noise, else *undecided*; *no data* when no check
@@ -35,15 +38,19 @@ from acrolearn.analysis.intervals import ALPHA, N_RESAMPLES, bootstrap_interval,
 from acrolearn.analysis.metrics import METRICS, WINDOW, Metrics, NoData
 from acrolearn.analysis.rules import BUILTINS, Check, Claim, claims_from_dict, load_claims, parse_check
 
-__all__ = ["CHECK_VERDICTS", "JUDGED_APART", "METRICS", "RULE", "VERDICTS", "Check", "Claim", "NoData", "claim_verdict",
-           "claims_of", "decide", "evaluate", "format_results", "load_claims", "parse_check", "verdict_counts"]
+__all__ = ["CHECK_VERDICTS", "JUDGED_APART", "METRICS", "MIN_RUNS", "RULE", "VERDICTS", "Check", "Claim", "NoData",
+           "claim_verdict", "claims_of", "decide", "evaluate", "format_results", "load_claims", "parse_check",
+           "verdict_counts"]
 
 RULE = ("Each check's quantity Q gets a confidence interval over runs at level 1 - 0.05/m (m: the claim's "
         "checks; a stratified BCa bootstrap). A check is 'within the noise' (an ordering of configurations) "
         "when the interval lies inside [-delta, delta], else 'holds' when it lies inside the claimed region R, "
-        "'refuted' when it lies wholly outside R, else 'undecided'. A claim is refuted when one check is refuted, "
+        "'refuted' when it lies wholly outside R, else 'undecided' (also below 3 runs per configuration). "
+        "A claim is refuted when one check is refuted, "
         "reproduced when all hold, within the noise when each holds or is within the noise, else undecided. "
         "Verdicts use the mean over runs; the IQM is shown beside it.")
+#: the fewest runs per configuration that give a check an interval (fewer: undecided)
+MIN_RUNS = 3
 CHECK_VERDICTS = ("within the noise", "holds", "refuted", "undecided", "no data")
 #: studies whose claims are judged by their own commands (``reproduce rotation|experiment --results``),
 #: not with the simulation study's
@@ -145,7 +152,7 @@ def _interval(q: _Quantity, level: float, n_resamples: int, seed: int) -> tuple[
     full = q.samples()
     est = float(q(*full))
     est_iqm = float(q(*full, agg=iqm))
-    if min(q.sizes) < 2:
+    if min(q.sizes) < MIN_RUNS:  # no interval that means its level: undecided (see MIN_RUNS)
         return est, est_iqm, math.nan, math.nan
     lo, hi = bootstrap_interval(full, q, level, n_resamples=n_resamples, seed=seed)
     return est, est_iqm, float(lo), float(hi)

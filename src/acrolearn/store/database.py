@@ -19,6 +19,9 @@ def one(cur):
     return rows[0] if rows else None
 
 
+# DuckDB's file: a main header and two database headers of 4096 bytes each, then the blocks
+_HEADER_BYTES = 3 * 4096
+
 class Database:
     """Opening, checking, migrating and closing the database file, and its transactions
     (the base of :class:`acrolearn.store.Store`)."""
@@ -150,18 +153,36 @@ class Database:
                               f"this acrolearn reads versions 1 to {SCHEMA_VERSION}")
 
     def _check_size(self):
-        """A file shorter than the blocks DuckDB's header lists is truncated, even where the blocks
-        read first (the catalog) are still there.  Only for a file that had no WAL when it was
-        opened: replaying one (after a crash or a kill) may list blocks that are not written yet."""
+        """A file shorter than the blocks in use is truncated, even where the blocks read first (the
+        catalog) are still there.  The blocks in use are the metadata blocks and every persistent
+        column segment's; the header's ``total_blocks`` is no bound, because a checkpoint cuts
+        free blocks off the end of the file without lowering it.  Only for a file that had no WAL
+        when it was opened: replaying one (after a crash or a kill) may list blocks that are not
+        written yet."""
         if self._had_wal or self._wal().exists():
             return
         cur = self.con.execute("PRAGMA database_size")
         row = dict(zip([d[0] for d in cur.description], cur.fetchall()[0], strict=True))
-        need = int(row["total_blocks"]) * int(row["block_size"])
-        size = self.path.stat().st_size
+        size, block = self.path.stat().st_size, int(row["block_size"])
+        if size >= _HEADER_BYTES + int(row["total_blocks"]) * block:
+            return
+        used = max(self._blocks_in_use(), default=-1)
+        need = _HEADER_BYTES + (used + 1) * block
         if size < need:
-            raise StoreInputError(f"--db: {self.path} is truncated ({size} bytes, its {row['total_blocks']} blocks "
+            raise StoreInputError(f"--db: {self.path} is truncated ({size} bytes, its blocks in use "
                                   f"need {need}); restore it from a copy or give a new file name")
+
+    def _blocks_in_use(self):
+        """The ids of the blocks this database reads: its metadata blocks and its column segments'."""
+        ids = [r[0] for r in self.con.execute("SELECT block_id FROM pragma_metadata_info()").fetchall()]
+        tables = self.con.execute("SELECT table_name FROM duckdb_tables() WHERE database_name = current_database() "
+                                  "AND schema_name = 'main'").fetchall()
+        for (t,) in tables:
+            q = f"SELECT block_id, additional_block_ids FROM pragma_storage_info('{t}') WHERE persistent"
+            for b, extra in self.con.execute(q).fetchall():
+                ids.append(b)
+                ids.extend(extra or ())
+        return [int(i) for i in ids if i is not None and int(i) >= 0]
 
     def _migrate(self, con, version: str):
         """Bring a database of an older schema version to this one, in one transaction."""

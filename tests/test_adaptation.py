@@ -105,6 +105,20 @@ def test_training_resumed_equals_training_in_one_go_and_goes_on_on_a_changed_pla
         train_batch(cfg, [0], resume=train_batch(load_preset("ico-physical", {**SHORT, "run.episodes": 1}), [0]))
 
 
+def test_a_resumed_randomised_training_draws_on_where_it_stopped():
+    """Domain randomisation and forgetting together: two parts draw the plants one training in one
+    go draws (the draws of the episodes done are replayed, not started again)."""
+    cfg = load_preset("ico-robust", {**SHORT, "run.episode_seconds": 2.0, "learner.forget_episodes": 5.0})
+    one = train_batch(cfg, [0, 1])
+    first = train_batch(cfg.with_overrides({"run.episodes": 1}), [0, 1])
+    second = train_batch(cfg.with_overrides({"run.episodes": 2}), [0, 1], resume=first)
+    for a, b in zip(one, second, strict=True):
+        for k in ("plant_m2", "plant_d1", "servo_speed", "delay_steps", "mean_reward"):
+            np.testing.assert_array_equal(a.episodes[k][1:], b.episodes[k], err_msg=k)
+        assert len(set(a.episodes["plant_m2"])) == 3  # every episode drew a plant of its own
+        np.testing.assert_array_equal(a.model.cnt, b.model.cnt)
+
+
 def test_recovery_episode_of_a_synthetic_curve():
     n = 40
     ks = np.array([5, 8, 12, 20])  # each run: -3 before its own recovery episode, -0.3 from it on

@@ -41,14 +41,21 @@ class Draw:
 
 
 class Domains:
-    """The per-episode draws of the runs ``runs`` of ``cfg`` (:attr:`on` False: none, the nominal plant)."""
+    """The per-episode draws of the runs ``runs`` of ``cfg`` (:attr:`on` False: none, the nominal plant).
 
-    def __init__(self, cfg: Config, runs: list[int]):
+    ``episodes_done``: a training resumed after that many episodes draws on from there, so that two
+    parts draw what one training in one go draws (the draws of the episodes done are replayed)."""
+
+    def __init__(self, cfg: Config, runs: list[int], episodes_done: int = 0):
         self.cfg = cfg
         self.on = cfg.learner.randomized
         self.max_delay = check_random_delay(cfg.learner, cfg.run.dt)
         self.rngs = [np.random.default_rng((cfg.run.seed + r, DOMAIN_STREAM)) for r in runs]
         self.arrays: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = [None] * len(runs)
+        if self.on:
+            for b in range(len(runs)):
+                for _ in range(episodes_done):
+                    self.draw(b)
 
     def draw(self, b: int) -> Draw:
         """The next episode's draw of the batch's run ``b``."""

@@ -139,7 +139,7 @@ def train_batch(cfg: Config, runs: list[int], progress=None, resume: list[RunRes
     merge_t = np.zeros(B)
     pi_t = np.zeros(B)
     n_after = max(n_steps - int(c.T[AFTER_STEP]), 0)
-    dom = Domains(cfg, runs)  # domain randomisation (off: the nominal plant, one kernel call per piece)
+    dom = Domains(cfg, runs, e0)  # domain randomisation (off: the nominal plant, one kernel call per piece)
     if dom.on:
         for col in cols:
             col.update({k: np.zeros(E) for k in DRAW_COLUMNS})

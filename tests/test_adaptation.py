@@ -119,6 +119,22 @@ def test_a_resumed_randomised_training_draws_on_where_it_stopped():
         np.testing.assert_array_equal(a.model.cnt, b.model.cnt)
 
 
+def test_a_delay_change_trains_with_that_fixed_delay():
+    """The adaptation's delay (30 ms) is training's fixed delay: every episode delays by 3 steps at
+    dt = 10 ms; the other draws stay at the nominal plant; min > max is one line naming the field."""
+    from acrolearn.config.errors import ConfigError
+    from acrolearn.experiments.adaptation import changed_config
+
+    cfg = load_preset("ico-physical", {**SHORT, "run.episode_seconds": 2.0})
+    (r,) = train_batch(changed_config(cfg, "delay", 30.0), [0])
+    np.testing.assert_array_equal(r.episodes["delay_steps"], [3, 3, 3])
+    np.testing.assert_array_equal(r.episodes["plant_m2"], [cfg.plant_params.m2] * 3)
+    (n,) = train_batch(cfg, [0])
+    assert not np.array_equal(n.episodes["mean_reward"], r.episodes["mean_reward"])  # the delay acts
+    with pytest.raises(ConfigError, match="learner.random_delay_min_ms"):
+        cfg.with_overrides({"learner.random_delay_min_ms": 40.0, "learner.random_delay_ms": 30.0})
+
+
 def test_recovery_episode_of_a_synthetic_curve():
     n = 40
     ks = np.array([5, 8, 12, 20])  # each run: -3 before its own recovery episode, -0.3 from it on
@@ -140,7 +156,7 @@ def test_recovery_episode_of_a_synthetic_curve():
 
 
 @pytest.mark.parametrize("argv, field", [
-    (["--adapt", "5", "--perturbation", "delay"], "--perturbation"),
+    (["--adapt", "5", "--perturbation", "noise"], "--perturbation"),
     (["--adapt", "5", "--perturbation", "bogus"], "--perturbation"),
     (["--adapt", "5", "--learner", "no-such-preset"], "no-such-preset"),
     (["--adapt", "5", "--physical-policy", "m.npz"], "--adapt"),
@@ -154,7 +170,7 @@ def test_bad_adaptation_input_is_one_line_and_exit_2(argv, field, tmp_path, caps
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and field in err, err
     assert not out.exists()
-    assert check_changes(None) == ["m2", "servo", "d1"]
+    assert check_changes(None) == ["m2", "servo", "d1", "delay"]
 
 
 

@@ -117,7 +117,8 @@ def test_since_needs_a_default_and_the_declared_fields():
                                               "explore_decisions", "stall_seconds", "stall_energy",
                                               "stall_levels", "stall_explore_restarts")} | {
         ("actuator", "servo_speed")} | {  # domain randomisation (robust training)
-        ("learner", n) for n in ("random_m2", "random_d1_min", "random_d1_max", "random_servo", "random_delay_ms")} | {
+        ("learner", n) for n in ("random_m2", "random_d1_min", "random_d1_max", "random_servo", "random_delay_ms",
+                                 "random_delay_min_ms")} | {
         ("learner", "forget_episodes")}  # adaptation: counts that forget
     never = {f.name for f in fields(C.Config) if f.metadata.get(IDENTITY) is False} | {
         f"run.{f.name}" for f in fields(C.RunParams) if f.metadata.get(IDENTITY) is False}

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from acrolearn.config.domains import Limit, choice, flag, integer, real, validate
 from acrolearn.config.errors import fail
 
-__all__ = ["LearnerParams", "MAX_POLICY_ITERATIONS", "MAX_DELAY_STEPS", "check_random_delay"]
+__all__ = ["LearnerParams", "MAX_POLICY_ITERATIONS", "MAX_DELAY_STEPS", "check_random_delay", "delay_steps_range"]
 
 MAX_POLICY_ITERATIONS = Limit(1_000_000, "MAX_POLICY_ITERATIONS")
 MAX_DELAY_STEPS = Limit(16, "MAX_DELAY_STEPS, the kernel's delay buffer")
@@ -88,6 +88,10 @@ class LearnerParams:
     random_servo: float = real(0.0, ge=0, lt=1, note="(servo_speed x U(1 - r, 1 + r); 0: off)", since="0.3")
     random_delay_ms: float = real(0.0, ge=0, le=1000, note="(actuation delay of 0 ... this, whole control "
                                   "steps, uniform; 0: off)", since="0.3")
+    # the shortest delay drawn (random_delay_min_ms = random_delay_ms: a fixed delay in training,
+    # as the adaptation experiment's changed plant has)
+    random_delay_min_ms: float = real(0.0, ge=0, le=1000, note="(the delay drawn from this ... "
+                                      "random_delay_ms)", since="0.3")
 
     # -- adaptation (docs/general-learner.md, "Adaptation"): counts that forget.  After every episode
     # the counts N(s, a, s'), N(s, a) and the reward sums are multiplied by exp(-1 / forget_episodes),
@@ -101,6 +105,9 @@ class LearnerParams:
             fail("learner.stall_levels", f"{self.stall_levels} needs the stall bit on (learner.stall_seconds > 0)")
         if self.stall_explore_restarts and self.stall_seconds == 0.0:
             fail("learner.stall_explore_restarts", "true needs the stall bit on (learner.stall_seconds > 0)")
+        if self.random_delay_min_ms > self.random_delay_ms:
+            fail("learner.random_delay_min_ms", f"must be <= random_delay_ms = {self.random_delay_ms:g}, "
+                 f"got {self.random_delay_min_ms:g}")
         if self.random_d1_min > self.random_d1_max:
             fail("learner.random_d1_min", f"must be <= random_d1_max = {self.random_d1_max:g}, "
                  f"got {self.random_d1_min:g}")
@@ -120,6 +127,12 @@ class LearnerParams:
     def epsilon_at(self, episode: int) -> float:
         """Exploration probability in episode ``episode`` (0-based)."""
         return self.epsilon / (1.0 + self.epsilon_decay * episode)
+
+
+def delay_steps_range(le: LearnerParams, dt: float) -> tuple[int, int]:
+    """The shortest and the longest training delay in control steps of ``dt``
+    (``learner.random_delay_min_ms``, ``random_delay_ms``); refused (one line) above :data:`MAX_DELAY_STEPS`."""
+    return int(round(le.random_delay_min_ms / 1000.0 / dt)), check_random_delay(le, dt)
 
 
 def check_random_delay(le: LearnerParams, dt: float) -> int:

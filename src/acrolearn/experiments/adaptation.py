@@ -27,15 +27,25 @@ from acrolearn.config.errors import ConfigError
 from acrolearn.config.schema import Config
 from acrolearn.experiments.robustness import PERTURBATIONS, perturbed_config
 
-__all__ = ["ADAPT_LEVELS", "WINDOW", "TOL", "recovery_episode", "recovery", "reference", "run", "with_recovery"]
+__all__ = ["ADAPT_LEVELS", "WINDOW", "TOL", "changed_config", "recovery_episode", "recovery", "reference", "run",
+           "with_recovery"]
 
 #: the plant changes of the adaptation experiment: perturbation -> level (units of PERTURBATIONS)
-ADAPT_LEVELS = {"m2": -25.0, "servo": -25.0, "d1": 3.0}
-#: changes the training kernel cannot apply (its plant has no delay or sensor noise): refused, one line
-NOT_TRAINABLE = {"delay": "the training kernel has no actuation delay", "noise": "the training plant has no sensor",
-                 "combined": "it includes delay and noise"}
+ADAPT_LEVELS = {"m2": -25.0, "servo": -25.0, "d1": 3.0, "delay": 30.0}
+#: changes the training kernel cannot apply (its plant has no sensor noise): refused, one line
+NOT_TRAINABLE = {"noise": "the training plant has no sensor", "combined": "it includes sensor noise"}
 WINDOW = 10  # episodes of the trailing LC
 TOL = 0.2  # LC units below the reference that count as recovered
+
+
+def changed_config(cfg: Config, change: str, level: float) -> Config:
+    """``cfg`` on the plant changed by ``change`` at ``level``: the robustness sweep's
+    :func:`acrolearn.experiments.robustness.perturbed_config`, and a delay (ms) as training's fixed
+    actuation delay (``learner.random_delay_min_ms`` = ``random_delay_ms`` = the level: the kernel
+    delays every setpoint by that many control steps)."""
+    if change == "delay":
+        return cfg.with_overrides({"learner.random_delay_ms": level, "learner.random_delay_min_ms": level})
+    return perturbed_config(cfg, change, level)
 
 
 def check_changes(names) -> list[str]:
@@ -108,7 +118,7 @@ def reference(cfg: Config, change: str, at: int = 300, runs: int | None = None, 
     n = cfg.run.runs if runs is None else runs
     if n < 2:
         raise ConfigError(f"reference runs: at least 2 for an interval, got {n}")
-    pcfg = perturbed_config(cfg, check_changes([change])[0], ADAPT_LEVELS[change])
+    pcfg = changed_config(cfg, check_changes([change])[0], ADAPT_LEVELS[change])
     res = train(pcfg.with_overrides({"run.episodes": at, "run.runs": n}), workers=workers, progress=progress)
     return [final_lc30(r.episodes["mean_reward"]) for r in res]
 
@@ -144,7 +154,7 @@ def run(cfg: Config, changes=None, at: int = 300, after: int = 100, workers: int
            "nominal_lc": lc_nom.mean(axis=0).tolist(), "changes": {}}
     for p in changes:
         level = ADAPT_LEVELS[p]
-        pcfg = perturbed_config(cfg, p, level)
+        pcfg = changed_config(cfg, p, level)
         cont = train(pcfg.with_overrides({"run.episodes": after}), workers=workers, resume=nominal,
                      progress=prog(f"{p} after"))
         done(f"{p} after")

@@ -3,8 +3,9 @@
 With ``learner.random_*`` on, every training episode of every run draws its own plant and servo:
 m2 x U(1 - random_m2, 1 + random_m2), d1 x U(random_d1_min, random_d1_max), the servo speed
 (``actuator.servo_speed``: rate and acceleration limits) x U(1 - random_servo, 1 + random_servo)
-and an actuation delay of 0 ... round(random_delay_ms / dt) whole control steps, uniformly, in that
-order.  The draws come from a generator of their own, seeded by ``(run.seed + r,``
+and an actuation delay of round(random_delay_min_ms / dt) ... round(random_delay_ms / dt) whole
+control steps (the shortest 0 by default), uniformly, in that order.  The draws come from a
+generator of their own, seeded by ``(run.seed + r,``
 :data:`DOMAIN_STREAM` ``)``: the run's own stream (exploration, starts) is the one it is without
 randomisation.  The draw is made between episodes, in the training driver; the compiled kernel
 gets that run's plant, servo and task arrays (the task's E_d follows the drawn plant, as the
@@ -18,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from acrolearn.config.learner import check_random_delay
+from acrolearn.config.learner import delay_steps_range
 from acrolearn.config.schema import Config
 from acrolearn.dynamics.actuators import actuator_array
 from acrolearn.dynamics.plant import plant_array
@@ -49,7 +50,7 @@ class Domains:
     def __init__(self, cfg: Config, runs: list[int], episodes_done: int = 0):
         self.cfg = cfg
         self.on = cfg.learner.randomized
-        self.max_delay = check_random_delay(cfg.learner, cfg.run.dt)
+        self.min_delay, self.max_delay = delay_steps_range(cfg.learner, cfg.run.dt)
         self.rngs = [np.random.default_rng((cfg.run.seed + r, DOMAIN_STREAM)) for r in runs]
         self.arrays: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = [None] * len(runs)
         if self.on:
@@ -63,7 +64,7 @@ class Domains:
         m2 = self.cfg.plant_params.m2 * (1.0 + le.random_m2 * (2.0 * rng.random() - 1.0))
         d1 = self.cfg.plant_params.d1 * rng.uniform(le.random_d1_min, le.random_d1_max)
         servo = self.cfg.actuator.servo_speed * (1.0 + le.random_servo * (2.0 * rng.random() - 1.0))
-        return Draw(m2, d1, servo, int(rng.integers(0, self.max_delay + 1)))
+        return Draw(m2, d1, servo, int(rng.integers(self.min_delay, self.max_delay + 1)))
 
     def config_of(self, d: Draw) -> Config:
         """``cfg`` with the plant and servo of draw ``d`` (the delay is not a config field)."""

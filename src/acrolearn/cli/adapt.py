@@ -16,7 +16,7 @@ def add_options(rb, episodes) -> None:
     """The options of the adaptation mode on the ``robustness`` parser (``episodes``: the episode domain)."""
     rb.add_argument("--adapt", type=episodes, metavar="EPISODE",
                     help="change the plant after EPISODE episodes of nominal training and keep learning; report "
-                         "the recovery time K (perturbations m2, servo, d1; see docs/general-learner.md)")
+                         "the recovery time K (perturbations m2, servo, d1, delay; see docs/general-learner.md)")
     rb.add_argument("--adapt-episodes", type=episodes, default=100,
                     help="with --adapt: episodes of learning on the changed plant (default 100)")
     rb.add_argument("--learner", action="append", metavar="PRESET",

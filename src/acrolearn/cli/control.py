@@ -165,6 +165,7 @@ def cmd_robustness(args) -> int:
     from acrolearn.experiments.robustness import PERTURBATIONS, default_controllers, figures, run
     from acrolearn.outputs import OutputError
     from acrolearn.provenance import provenance
+    from acrolearn.rig.observer import TwinImu
 
     if getattr(args, "adapt", None) is not None:  # the plant changes while learning: acrolearn.cli.adapt
         from acrolearn.cli.adapt import cmd_adapt
@@ -197,7 +198,7 @@ def cmd_robustness(args) -> int:
         with _staged(args.out, "robustness", overwrite=args.overwrite, protect=protect, state=saved.state) as stage:
             res = run(ctrls, args.perturbation, random_starts=args.seeds, seconds=args.seconds,
                       last_seconds=min(300.0 if args.last_seconds is None else args.last_seconds, args.seconds),
-                      workers=args.workers, fixed_starts=args.start_set == "full")
+                      workers=args.workers, fixed_starts=args.start_set == "full", observer=TwinImu())
             summary = {**provenance(), "random_starts": args.seeds, "seconds": args.seconds,
                        "last_seconds": res["last_seconds"], "scores": res["scores"], "summary": res["summary"]}
             if store is not None:
@@ -288,7 +289,8 @@ def add_parser(sub) -> None:
     rb = sub.add_parser("robustness", help="every controller under plant changes it was not trained for",
                         parents=[out_options(), db_option(), workers_option(), json_option()])
     rb.add_argument("--perturbation", action="append",
-                    help="only these (m2, d1, noise, delay, servo, combined)")
+                    help="only these (m2, d1, noise, delay, servo, combined, imu: the twin's IMU noise and bias "
+                         "through the rig's estimator)")
     rb.add_argument("--paper-policy", help="MODEL.npz or training folder of the paper's learner (default: train)")
     rb.add_argument("--physical-policy", help="MODEL.npz or training folder of the new learner (default: train)")
     rb.add_argument("--robust-policy", help="MODEL.npz or training folder of ico-robust (default: train)")

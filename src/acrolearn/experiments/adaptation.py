@@ -33,7 +33,7 @@ __all__ = ["ADAPT_LEVELS", "WINDOW", "TOL", "recovery_episode", "recovery", "ref
 ADAPT_LEVELS = {"m2": -25.0, "servo": -25.0, "d1": 3.0}
 #: changes the training kernel cannot apply (its plant has no delay or sensor noise): refused, one line
 NOT_TRAINABLE = {"delay": "the training kernel has no actuation delay", "noise": "the training plant has no sensor",
-                 "combined": "it includes delay and noise"}
+                 "combined": "it includes delay and noise", "imu": "the training plant has no IMU"}
 WINDOW = 10  # episodes of the trailing LC
 TOL = 0.2  # LC units below the reference that count as recovered
 

@@ -2,9 +2,16 @@
 
 Modelled on the DFKI double_pendulum benchmark: each controller is trained or tuned at
 the nominal plant and evaluated, not retrained, under one perturbation at a time
-(:data:`PERTURBATIONS`, five levels or more each, several start seeds).  The score is
+(:data:`PERTURBATIONS`, four levels or more each, several start seeds).  The score is
 the greedy mean reward per step over the last ``last_seconds`` of a run that starts from
 the task's start distribution (:func:`acrolearn.sim.rollout.evaluate`).
+
+``imu``: the controller sees theta and theta_d as the rig's estimator computes them from the
+twin's fake-IMU samples of the true state, the twin's IMU noise and bias times the level; level
+0 is the ideal measurement every other perturbation uses (the controller is not wrapped).  The
+rig's code does the sensing, and the layers forbid this module to import it: :func:`run` takes
+it as ``observer`` (``acrolearn.rig.observer.TwinImu()``, which the CLI passes).  It is not in
+:data:`COMBINED`: adding it would change the committed ``combined`` scores.
 """
 
 from __future__ import annotations
@@ -35,9 +42,14 @@ PERTURBATIONS = {
     # the servo's rate and acceleration limits (actuator.servo_speed); the commanded step is kept
     "servo": ("servo speed, relative change (the commanded angle step kept)", "%", (-25.0, -12.5, 0.0, 12.5, 25.0)),
     "combined": ("every perturbation at its mid level (COMBINED): 0 off, 1 on", "", (0.0, 1.0)),
+    # the rig's sensing (acrolearn.rig.observer): 0 is the ideal measurement
+    "imu": ("IMU noise and gyro bias through the rig's estimator, multiple of the twin's", "x", (0.0, 1.0, 2.0, 5.0)),
 }
-NOMINAL = {"m2": 0.0, "d1": 1.0, "noise": 0.0, "delay": 0.0, "servo": 0.0, "combined": 0.0}
-# the combination: each perturbation at the middle of its range, on the side that hurts
+NOMINAL = {"m2": 0.0, "d1": 1.0, "noise": 0.0, "delay": 0.0, "servo": 0.0, "combined": 0.0, "imu": 0.0}
+# perturbations that need run's ``observer`` (the rig's sensing)
+OBSERVED = ("imu",)
+# the combination: each perturbation at the middle of its range, on the side that hurts; without
+# imu, whose scores need the rig's observer and which would change the committed combined scores
 COMBINED = {"m2": -12.5, "d1": 2.0, "noise": 0.02, "delay": 20.0, "servo": -12.5}
 
 
@@ -106,7 +118,7 @@ def level_name(name: str, level: float) -> str:
 
 
 def _job(spec):
-    kind, params, cfg_toml, pert, level, seed, theta0, seconds, last = spec
+    kind, params, cfg_toml, pert, level, seed, theta0, seconds, last, observer = spec
     cfg = Config.from_toml(cfg_toml)
     pcfg = perturbed_config(cfg, pert, level)
     from acrolearn.control.factory import make_controller
@@ -115,6 +127,8 @@ def _job(spec):
     lv = levels_of(pert, level)
     delay = int(round(lv.get("delay", 0.0) / 1000.0 / cfg.run.dt))
     ctrl = Perturbed(inner, noise=lv.get("noise", 0.0), delay_steps=delay, seed=seed)
+    if lv.get("imu", 0.0) != 0.0:  # outermost: the noise and delay act on what the estimator gives
+        ctrl = observer(ctrl, lv["imu"], seed)
     return evaluate(ctrl, pcfg, seconds, last_seconds=last, theta0=theta0)
 
 
@@ -127,7 +141,7 @@ def _policies(kind, params) -> list:
 
 def run(controllers: dict[str, tuple[str, object, Config]], perturbations=None, random_starts: int = 5,
         seconds: float = 600.0, last_seconds: float = 300.0, workers: int | None = None,
-        fixed_starts: bool = True) -> dict:
+        fixed_starts: bool = True, observer=None) -> dict:
     """Evaluate every controller under every perturbation level, from every start of the evaluation set.
 
     controllers: label -> (kind "learned"|"smc"|"pumping"|"pumping+smc", a policy array, a list of them
@@ -137,13 +151,21 @@ def run(controllers: dict[str, tuple[str, object, Config]], perturbations=None, 
     name -> mean over runs x starts, "summary": ... -> :func:`acrolearn.experiments.scoring.summarize`,
     "std": the standard deviation over runs x starts, "rows": one per run x start, its ``seed``
     the index run * starts + start}.
+
+    observer: ``observer(controller, level, seed) -> controller``, the sensing of ``imu`` at a level
+    > 0 (``acrolearn.rig.observer.TwinImu()``; picklable for the workers).  The default
+    perturbations are every one of :data:`PERTURBATIONS`, ``imu`` only where an observer is given;
+    ``imu`` asked for without one is a ConfigError.
     """
     from acrolearn._parallel import parallel_map
 
-    perts = list(perturbations or PERTURBATIONS)
+    perts = list(perturbations or [p for p in PERTURBATIONS if observer is not None or p not in OBSERVED])
     for p in perts:
         if p not in PERTURBATIONS:
             raise ConfigError(f"--perturbation: unknown perturbation {p!r}; allowed: {', '.join(PERTURBATIONS)}")
+        if p in OBSERVED and observer is None:
+            raise ConfigError(f"--perturbation: {p} needs the rig's sensing "
+                              "(observer=acrolearn.rig.observer.TwinImu())")
     specs, keys = [], []
     for label, (kind, params, cfg) in controllers.items():
         text = cfg.to_toml()
@@ -152,7 +174,7 @@ def run(controllers: dict[str, tuple[str, object, Config]], perturbations=None, 
             for p in perts:
                 for lev in PERTURBATIONS[p][2]:
                     for j, (name, th0) in enumerate(starts):
-                        specs.append((kind, par, text, p, lev, j, th0, seconds, last_seconds))
+                        specs.append((kind, par, text, p, lev, j, th0, seconds, last_seconds, observer))
                         keys.append((label, p, lev, r, j, name, len(starts)))
     res = parallel_map(_job, specs, workers)
     rows = [{"controller": k[0], "perturbation": k[1], "level": k[2], "level_name": level_name(k[1], k[2]),

@@ -50,7 +50,8 @@ def test_level_0_is_exactly_the_unperturbed_score_path():
 
 
 def _errors(level, cfg=PHYS, seconds=10.0):
-    ctrl = ImuObserved(make_controller("pumping", GAINS["pumping"], cfg=cfg), load_settings(), level, seed=3)
+    inner = make_controller("pumping", GAINS["pumping"], cfg=cfg)
+    ctrl = ImuObserved(inner, load_settings(), level, seed=3, record=True)
     evaluate(ctrl, cfg, seconds, last_seconds=seconds, theta0=math.radians(6.0))
     a = np.array(ctrl.trace)
     return ctrl, np.array([wrap_pi(x) for x in a[:, 2] - a[:, 0]]), a[:, 3] - a[:, 1]

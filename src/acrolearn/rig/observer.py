@@ -90,14 +90,15 @@ def hermite(th0, om0, th1, om1, h, s):
 class ImuObserved(Controller):
     """``inner`` sees (theta, theta_d) from the rig's estimator on fake-IMU samples of the true state."""
 
-    def __init__(self, inner: Controller, rs: RigSettings, level: float, seed: int = 0):
+    def __init__(self, inner: Controller, rs: RigSettings, level: float, seed: int = 0, record: bool = False):
         self.inner = inner
         self.rs = rs
         self.level = check_level(level)
         self.seed = int(seed)
         self.twin = scaled_twin(rs.twin, self.level)
-        #: per decision: (true theta, true theta_d, estimated theta, estimated theta_d)
-        self.trace: list[tuple[float, float, float, float]] | None = None
+        self.record = bool(record)
+        #: with ``record``, per decision: (true theta, true theta_d, estimated theta, estimated theta_d)
+        self.trace: list[tuple[float, float, float, float]] = []
 
     @property
     def name(self):
@@ -166,7 +167,8 @@ class ImuObserved(Controller):
                 om_last = om
         self._prev = (obs.theta, obs.theta_d)
         th, om = self.est.theta, self.est.theta_d
-        self.trace.append((obs.theta, obs.theta_d, th, om))
+        if self.record:
+            self.trace.append((obs.theta, obs.theta_d, th, om))
         return replace(obs, theta=th, theta_d=om, energy=energy_and_reward(om, math.cos(th), self.T)[0])
 
     def command(self, obs: Observation) -> float:

@@ -33,7 +33,8 @@ __all__ = ["ADAPT_LEVELS", "WINDOW", "TOL", "changed_config", "recovery_episode"
 #: the plant changes of the adaptation experiment: perturbation -> level (units of PERTURBATIONS)
 ADAPT_LEVELS = {"m2": -25.0, "servo": -25.0, "d1": 3.0, "delay": 30.0}
 #: changes the training kernel cannot apply (its plant has no sensor noise): refused, one line
-NOT_TRAINABLE = {"noise": "the training plant has no sensor", "combined": "it includes sensor noise"}
+NOT_TRAINABLE = {"noise": "the training plant has no sensor", "combined": "it includes sensor noise",
+                 "imu": "the training plant has no IMU"}
 WINDOW = 10  # episodes of the trailing LC
 TOL = 0.2  # LC units below the reference that count as recovered
 

@@ -18,7 +18,7 @@ from acrolearn.config.presets import load_preset
 from acrolearn.experiments.adaptation import check_changes, recovery, recovery_episode
 from acrolearn.learning.forgetting import decay_counts, forget_factor
 from acrolearn.learning.model import TabularModel
-from acrolearn.learning.train import train_batch
+from acrolearn.learning.train import train, train_batch
 
 SHORT = {"run.episodes": 3, "run.episode_seconds": 4.0}
 
@@ -46,10 +46,20 @@ def test_forgetting_is_off_by_default_and_keeps_every_config_id():
     assert m.cnt.dtype == np.int32 and m.nsa.dtype == np.int64 and not m.weighted  # the paper's counts
 
 
-@pytest.mark.parametrize("bad", [-1.0, float("nan"), "x"])
+@pytest.mark.parametrize("bad", [-1.0, float("nan"), "x", 1e-9, 0.001])
 def test_a_bad_time_constant_is_refused_naming_the_field(bad):
+    # 1e-9, 0.001: exp(-1/tau) underflows to 0, which the model's forget() refuses mid-training
     with pytest.raises(ConfigError, match="forget_episodes"):
         load_preset("ico", {"learner.forget_episodes": bad})
+
+
+def test_the_shortest_time_constant_trains():
+    from acrolearn.config.learner import MIN_FORGET_EPISODES
+
+    cfg = load_preset("ico", {**SHORT, "run.runs": 1, "run.episode_seconds": 1.0,
+                              "learner.forget_episodes": MIN_FORGET_EPISODES})
+    (res,) = train(cfg, workers=1)
+    assert res.model.weighted and np.isfinite(res.episodes["mean_reward"]).all()
 
 
 def test_decay_scales_every_count_and_empties_rows_below_the_floor():

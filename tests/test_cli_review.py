@@ -103,3 +103,12 @@ def test_a_source_checkout_records_a_version_of_its_own_commit():
     v = p.__version__
     # either the version names this checkout's commit, or it says it does not know
     assert v == "0+unknown" or f"+g{commit[:7]}" in v, (v, commit)
+
+
+# ---- review of the features merged for 0.3 (robust and adaptive learners, rig identify, --results) ----
+def test_a_time_constant_too_short_to_forget_with_is_refused_before_training(tmp_path, capsys):
+    # exp(-1/1e-9) underflows to 0: the model's forget() raised mid-training, a traceback
+    assert main([*TRAIN, "--set", "learner.forget_episodes=1e-9", "--out", str(tmp_path / "o")]) == 2
+    line = one_line(capsys)
+    assert line.startswith("acrolearn: error: learner.forget_episodes: must be 0 (off) or in [0.01, 1e+06]"), line
+    assert not (tmp_path / "o").exists()

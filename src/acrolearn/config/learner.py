@@ -9,10 +9,13 @@ from dataclasses import dataclass
 from acrolearn.config.domains import Limit, choice, flag, integer, real, validate
 from acrolearn.config.errors import fail
 
-__all__ = ["LearnerParams", "MAX_POLICY_ITERATIONS", "MAX_DELAY_STEPS", "check_random_delay"]
+__all__ = ["LearnerParams", "MAX_POLICY_ITERATIONS", "MAX_DELAY_STEPS", "MIN_FORGET_EPISODES", "check_random_delay"]
 
 MAX_POLICY_ITERATIONS = Limit(1_000_000, "MAX_POLICY_ITERATIONS")
 MAX_DELAY_STEPS = Limit(16, "MAX_DELAY_STEPS, the kernel's delay buffer")
+#: the shortest time constant of counts that forget: exp(-1/tau) = 3.7e-44 per episode, still far above the
+#: floor that empties a row (acrolearn.learning.forgetting.FORGET_FLOOR); a shorter one underflows to 0
+MIN_FORGET_EPISODES = 0.01
 
 
 @dataclass(frozen=True)
@@ -92,7 +95,8 @@ class LearnerParams:
     # -- adaptation (docs/general-learner.md, "Adaptation"): counts that forget.  After every episode
     # the counts N(s, a, s'), N(s, a) and the reward sums are multiplied by exp(-1 / forget_episodes),
     # so an episode k episodes ago weighs exp(-k / forget_episodes) (0: off, the paper's counts)
-    forget_episodes: float = real(0.0, ge=0, le=1e6, note="(a time constant in episodes; 0: off, never forget)",
+    forget_episodes: float = real(0.0, ge=0, le=1e6, note="(a time constant in episodes, 0 or at least "
+                                  "MIN_FORGET_EPISODES = 0.01; 0: off, never forget)",
                                   since="0.3")
 
     def __post_init__(self):
@@ -101,6 +105,9 @@ class LearnerParams:
             fail("learner.stall_levels", f"{self.stall_levels} needs the stall bit on (learner.stall_seconds > 0)")
         if self.stall_explore_restarts and self.stall_seconds == 0.0:
             fail("learner.stall_explore_restarts", "true needs the stall bit on (learner.stall_seconds > 0)")
+        if 0.0 < self.forget_episodes < MIN_FORGET_EPISODES:
+            fail("learner.forget_episodes", f"must be 0 (off) or in [{MIN_FORGET_EPISODES:g}, 1e+06] (a time "
+                 f"constant in episodes), got {self.forget_episodes!r}")
         if self.random_d1_min > self.random_d1_max:
             fail("learner.random_d1_min", f"must be <= random_d1_max = {self.random_d1_max:g}, "
                  f"got {self.random_d1_min:g}")

@@ -136,10 +136,28 @@ def _no_raw(lines):
     return "".join(ln for ln in lines if '"type":"imu"' not in ln)
 
 
+def _nonfinite(kind, key, value):
+    """A log whose every ``kind`` record has ``key`` set to ``value`` (json writes NaN, Infinity)."""
+    def make(lines):
+        recs = [json.loads(ln) for ln in lines]
+        for r in recs:
+            if r["type"] == kind:
+                r[key] = value
+        return "".join(json.dumps(r) + "\n" for r in recs)
+
+    return make
+
+
 @pytest.mark.parametrize("make, says", [(_empty, "is empty"), (_cut, "truncated mid-line"),
                                         (_other_rig, "another rig configuration (imu.radius"),
-                                        (_still, "no excitation"), (_no_raw, "no raw IMU samples")],
-                         ids=["empty", "truncated", "other-rig", "no-excitation", "no-raw"])
+                                        (_still, "no excitation"), (_no_raw, "no raw IMU samples"),
+                                        # NaN gyro samples made the fit's start NaN: a traceback from scipy
+                                        (_nonfinite("imu", "g", [math.nan] * 3), "not a finite number"),
+                                        (_nonfinite("imu", "t", math.inf), "not a finite number"),
+                                        (_nonfinite("servo", "u_deg", math.nan), "not a finite number"),
+                                        (_nonfinite("bias", "bias_dps", -math.inf), "not a finite number")],
+                         ids=["empty", "truncated", "other-rig", "no-excitation", "no-raw", "nan-gyro", "inf-time",
+                              "nan-servo", "inf-bias"])
 def test_a_bad_log_is_refused_in_one_line_with_nothing_written(drawn, tmp_path, capsys, make, says):
     log, _ = drawn
     bad = tmp_path / "bad.jsonl"

@@ -2,7 +2,8 @@
 
 :func:`read_log` reads a step log with raw records (:mod:`acrolearn.rig.rawlog`: every IMU
 sample and servo write with its time stamp) and refuses, in one line naming the file, a log
-that is empty, ends in a line cut short, holds no raw records, comes from another rig
+that is empty, ends in a line cut short, holds no raw records or a value that is not finite (NaN,
+infinity), comes from another rig
 configuration (the IMU's mounting and rate, the servo's map, the plant's geometry differ from
 the settings the fit starts from), or shows no excitation (a servo that never moved).  Of a
 log's header it reads only that configuration, which it checks; never the twin's settings or
@@ -63,6 +64,17 @@ def _differs(a, b) -> bool:
     return a != b
 
 
+def _finite(cur: dict, kind: str) -> bool:
+    """Whether the record just appended to the session ``cur`` holds finite numbers only."""
+    if kind == IMU:
+        vals = [cur["t"][-1], *cur["g"][-1], *cur["a"][-1]]
+    elif kind == SERVO:
+        vals = [cur["tc"][-1], cur["uc"][-1]]
+    else:
+        vals = [v for v in (cur["bias"], cur["noise"]) if v is not None]
+    return all(math.isfinite(v) for v in vals)
+
+
 def read_log(path, rs, cfg) -> list[Session]:
     """The sessions of one log, checked against the rig settings ``rs`` and config ``cfg``."""
     p = Path(path)
@@ -112,6 +124,9 @@ def read_log(path, rs, cfg) -> list[Session]:
                     cur["noise"] = float(rec["std_dps"]) if rec.get("std_dps") is not None else None
             except (KeyError, TypeError, ValueError):
                 _fail(p, f"line {n}: a {kind} record without its fields (t, g, a / u_deg / bias_dps)")
+            if not _finite(cur, kind):
+                _fail(p, f"line {n}: a {kind} record with a value that is not a finite number (NaN or infinity); "
+                         f"each of t, g, a / u_deg / bias_dps must be finite")
     out = []
     for s in sessions:
         if len(s["t"]) < 10 or not s["tc"]:

@@ -135,6 +135,11 @@ def test_recovery_episode_of_a_synthetic_curve():
     assert r["K"] is None and r["ci_high"] == n + 1
 
 
+#: a sweep of a few seconds (without the fix the two cases below ran it and exited 0)
+QUICK_SWEEP = ["--train-episodes", "1", "--seeds", "1", "--start-set", "random", "--seconds", "1",
+               "--perturbation", "m2"]
+
+
 @pytest.mark.parametrize("argv, field", [
     (["--adapt", "5", "--perturbation", "delay"], "--perturbation"),
     (["--adapt", "5", "--perturbation", "bogus"], "--perturbation"),
@@ -143,6 +148,16 @@ def test_recovery_episode_of_a_synthetic_curve():
     (["--adapt", "5", "--train-episodes", "3"], "--train-episodes"),
     (["--adapt", "0"], "--adapt"),
     (["--adapt", "5", "--adapt-episodes", "-1"], "--adapt-episodes"),
+    # the sweep's options do nothing with --adapt: refused, not silently ignored
+    (["--adapt", "5", "--seeds", "2"], "--seeds: not with --adapt"),
+    (["--adapt", "5", "--seconds", "10"], "--seconds: not with --adapt"),
+    (["--adapt", "5", "--last-seconds", "10"], "--last-seconds: not with --adapt"),
+    (["--adapt", "5", "--start-set", "random"], "--start-set: not with --adapt"),
+    # one run has no interval: refused naming the option (was "reference runs: at least 2", no option named)
+    (["--adapt", "5", "--train-runs", "1"], "--train-runs: must be >= 2 with --adapt"),
+    # --adapt's options without --adapt: the full sweep ran (for hours) without what was asked
+    (["--adapt-episodes", "3", *QUICK_SWEEP], "--adapt-episodes: only with --adapt"),
+    (["--learner", "ico", *QUICK_SWEEP], "--learner: only with --adapt"),
 ])
 def test_bad_adaptation_input_is_one_line_and_exit_2(argv, field, tmp_path, capsys):
     out = tmp_path / "o"
@@ -172,6 +187,17 @@ def test_weighted_counts_are_saved_loaded_and_used_by_the_rig_learner(tmp_path):
         load_model(tmp_path / "bad.npz", expect=cfg)
     rt = SimpleNamespace(cfg=cfg, general=False, codes=[0, 1], n_states=cfg.grid.grid_states)
     assert rig_modelfile.new_model(rt).weighted  # the rig's learner (rig.runtime) forgets as training does
+
+
+def test_robustness_adapt_trains_ten_runs_by_default(monkeypatch, tmp_path, capsys):
+    # the sweep's default of one run made `robustness --adapt N` fail whatever N was
+    from acrolearn.experiments import adaptation
+
+    seen = []
+    monkeypatch.setattr(adaptation, "run", lambda cfg, *a, **k: seen.append((cfg.run.runs, k)) or 1 / 0)
+    with pytest.raises(ZeroDivisionError):
+        main(["robustness", "--adapt", "5", "--learner", "ico", "--out", str(tmp_path / "o")])
+    assert seen == [(10, {"at": 5, "after": 100, "workers": None})]
 
 
 def test_robustness_adapt_writes_k_with_provenance(tmp_path, capsys):

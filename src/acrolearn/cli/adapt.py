@@ -10,6 +10,13 @@ from acrolearn.config.errors import ConfigError
 
 #: the learners of the adaptation experiment by default: the paper's, the general one, the adaptive one
 DEFAULT_LEARNERS = ("ico", "ico-physical", "ico-adaptive")
+#: episodes of learning on the changed plant by default (--adapt-episodes)
+ADAPT_EPISODES = 100
+#: runs of each learner by default (--train-runs): docs/general-learner.md's measurement
+ADAPT_RUNS = 10
+#: the sweep's options that --adapt does not use (it scores the learners by their learning curves)
+SWEEP_ONLY = (("--seeds", "seeds"), ("--seconds", "seconds"), ("--last-seconds", "last_seconds"),
+              ("--start-set", "start_set"))
 
 
 def add_options(rb, episodes) -> None:
@@ -17,8 +24,8 @@ def add_options(rb, episodes) -> None:
     rb.add_argument("--adapt", type=episodes, metavar="EPISODE",
                     help="change the plant after EPISODE episodes of nominal training and keep learning; report "
                          "the recovery time K (perturbations m2, servo, d1; see docs/general-learner.md)")
-    rb.add_argument("--adapt-episodes", type=episodes, default=100,
-                    help="with --adapt: episodes of learning on the changed plant (default 100)")
+    rb.add_argument("--adapt-episodes", type=episodes,
+                    help=f"with --adapt: episodes of learning on the changed plant (default {ADAPT_EPISODES})")
     rb.add_argument("--learner", action="append", metavar="PRESET",
                     help=f"with --adapt: the learners' presets (default {', '.join(DEFAULT_LEARNERS)})")
 
@@ -33,6 +40,17 @@ def _configs(args) -> list:
         raise ConfigError("--train-episodes: not with --adapt (the nominal training lasts --adapt episodes)")
     if args.db is not None:
         raise ConfigError("--db: --adapt writes no database rows; its result goes to --out")
+    for option, name in SWEEP_ONLY:
+        if getattr(args, name, None) is not None:
+            raise ConfigError(f"{option}: not with --adapt (it scores the learners by their learning curves, not by "
+                              f"closed-loop runs from a set of starts)")
+    if args.adapt_episodes is None:
+        args.adapt_episodes = ADAPT_EPISODES
+    if args.train_runs is None:
+        args.train_runs = ADAPT_RUNS
+    if args.train_runs < 2:
+        raise ConfigError(f"--train-runs: must be >= 2 with --adapt (K's interval is a bootstrap over runs, and the "
+                          f"reference from scratch has as many; default {ADAPT_RUNS}), got {args.train_runs}")
     return [load_preset(p, {"run.runs": args.train_runs}) for p in args.learner or DEFAULT_LEARNERS]
 
 

@@ -161,6 +161,11 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
+#: the sweep's defaults of the options that `robustness --adapt` does not take or defaults otherwise (None
+#: on the parser, so that --adapt can tell an option given from its default)
+SWEEP_DEFAULTS = {"train_runs": 1, "seeds": 5, "seconds": 600.0, "start_set": "full"}
+
+
 def cmd_robustness(args) -> int:
     from acrolearn.experiments.robustness import PERTURBATIONS, default_controllers, figures, run
     from acrolearn.outputs import OutputError
@@ -170,6 +175,14 @@ def cmd_robustness(args) -> int:
         from acrolearn.cli.adapt import cmd_adapt
 
         return cmd_adapt(args)
+    for option, value in (("--adapt-episodes", getattr(args, "adapt_episodes", None)),
+                          ("--learner", getattr(args, "learner", None))):
+        if value is not None:  # else the sweep would run, for hours, without what was asked
+            return _err(f"{option}: only with --adapt EPISODE (the plant changes while the learners keep learning)", 2)
+    args.train_runs = SWEEP_DEFAULTS["train_runs"] if args.train_runs is None else args.train_runs
+    args.seeds = SWEEP_DEFAULTS["seeds"] if args.seeds is None else args.seeds
+    args.seconds = SWEEP_DEFAULTS["seconds"] if args.seconds is None else args.seconds
+    args.start_set = SWEEP_DEFAULTS["start_set"] if args.start_set is None else args.start_set
     protect = [args.db, args.paper_policy, args.physical_policy, args.robust_policy]
     try:
         for p in args.perturbation or []:
@@ -293,13 +306,14 @@ def add_parser(sub) -> None:
     rb.add_argument("--physical-policy", help="MODEL.npz or training folder of the new learner (default: train)")
     rb.add_argument("--robust-policy", help="MODEL.npz or training folder of ico-robust (default: train)")
     rb.add_argument("--train-episodes", type=episodes, help="episodes when a learner is trained here")
-    rb.add_argument("--train-runs", type=runs, default=1, help="runs when a learner is trained here (default 1)")
-    rb.add_argument("--seeds", type=runs, default=5,
+    rb.add_argument("--train-runs", type=runs, help="runs when a learner is trained here (default 1; with --adapt "
+                                                     "10, and at least 2: K's interval is over runs)")
+    rb.add_argument("--seeds", type=runs,
                     help="random starts from held-out seeds, beside the 11 fixed starts (default 5)")
-    rb.add_argument("--start-set", choices=["full", "random"], default="full",
+    rb.add_argument("--start-set", choices=["full", "random"],
                     help="full: the fixed starts (theta0 0, +-1, +-3, +-6, +-10, +-20 deg) and the random ones; "
-                         "random: the random ones only")
-    rb.add_argument("--seconds", type=arg_type(SIM_SECONDS), default=600.0)
+                         "random: the random ones only (default full)")
+    rb.add_argument("--seconds", type=arg_type(SIM_SECONDS), help="each start's closed-loop run [s] (default 600)")
     rb.add_argument("--last-seconds", type=arg_type(WINDOW_SECONDS),
                     help="the scored window at the end [s] (default: the last 300 s, or the whole run if shorter)")
     from acrolearn.cli.adapt import add_options

@@ -185,9 +185,9 @@ def _robustness_step(args, parts):
     out = str(parts / "robustness")
     return ["robustness", "--db", args.db, "--out", out, *_flags(args)], argparse.Namespace(
         cmd="robustness", perturbation=None, paper_policy=None, physical_policy=None, robust_policy=None,
-        train_episodes=None, train_runs=1, seeds=5, start_set="full", adapt=None, adapt_episodes=100, learner=None,
-        seconds=600.0, last_seconds=None, out=out, overwrite=args.overwrite, db=args.db, workers=args.workers,
-        json=False, func=cmd_robustness)
+        train_episodes=None, train_runs=None, seeds=None, start_set=None, adapt=None, adapt_episodes=None,
+        learner=None, seconds=None, last_seconds=None, out=out, overwrite=args.overwrite, db=args.db,
+        workers=args.workers, json=False, func=cmd_robustness)
 
 
 def _experiment_step(args, parts):

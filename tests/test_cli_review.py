@@ -1,6 +1,7 @@
 """Cases a reviewer found by trying the CLI as a new user would (each broke the contract)."""
 
 import json
+import os
 import resource
 import signal
 import subprocess
@@ -112,3 +113,56 @@ def test_a_time_constant_too_short_to_forget_with_is_refused_before_training(tmp
     line = one_line(capsys)
     assert line.startswith("acrolearn: error: learner.forget_episodes: must be 0 (off) or in [0.01, 1e+06]"), line
     assert not (tmp_path / "o").exists()
+
+
+ROTATION = ["reproduce", "rotation", "--runs", "1", "--set", "run.episodes=2", "--set", "run.episode_seconds=5",
+            "--workers", "1"]
+
+
+@pytest.fixture
+def no_rotation_training(monkeypatch):
+    """Any training is a failure: each case below must be refused before it."""
+    from acrolearn.experiments import rotation
+
+    def trained(*a, **k):
+        raise AssertionError("trained before refusing the input")
+
+    monkeypatch.setattr(rotation, "run_rotation", trained)
+
+
+@pytest.mark.parametrize("where, says", [
+    # an empty --results wrote DIR/rotation-paper into the working directory
+    (lambda tmp: ["--results", ""], "--results: must be a folder name, got an empty string"),
+    # a place that cannot be written was found after the training
+    (lambda tmp: ["--results", "/proc/acrolearn-no-such"], "--results: cannot write to /proc"),
+    (lambda tmp: ["--out", "/proc/acrolearn-no-such"], "--out: cannot write to /proc"),
+    # --out and --results one folder: refused after the training, or with --overwrite the results replaced --out
+    (lambda tmp: ["--out", str(tmp / "r" / "rotation-paper"), "--results", str(tmp / "r"), "--overwrite"],
+     "are one folder; choose folders apart"),
+    (lambda tmp: ["--out", str(tmp / "r"), "--results", str(tmp / "r")], "lie one inside the other"),
+])
+def test_reproduce_rotation_refuses_a_results_place_before_training(where, says, no_rotation_training, tmp_path,
+                                                                    capsys, monkeypatch):
+    if "/proc/" in " ".join(where(tmp_path)) and not os.path.ismount("/proc"):
+        pytest.skip("no /proc")
+    monkeypatch.chdir(tmp_path)
+    assert main([*ROTATION, *where(tmp_path)]) == 2
+    assert says in one_line(capsys)
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_a_results_folder_refused_at_the_end_does_not_claim_the_runs_are_saved(tmp_path, capsys, monkeypatch):
+    from acrolearn.outputs import OutputError
+    from acrolearn.report import results
+
+    def changed(folder, files, **k):  # --results changed while training (a file of the user's appeared)
+        raise OutputError(f"--results: {folder} holds 'mine.txt', which acrolearn did not write")
+
+    monkeypatch.setattr(results, "write_results", changed)
+    assert main([*ROTATION, "--results", str(tmp_path / "res")]) == 2
+    line = one_line(capsys)
+    assert line.endswith("(the runs are not saved (no --db); --results not written)"), line
+    assert main([*ROTATION, "--results", str(tmp_path / "res"), "--db", str(tmp_path / "r.duckdb"),
+                 "--out", str(tmp_path / "o")]) == 2
+    assert f"(the runs are saved in {tmp_path / 'r.duckdb'}; {tmp_path / 'o'} written; --results not written)" in (
+        one_line(capsys))

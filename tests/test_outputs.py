@@ -166,3 +166,22 @@ def test_write_file_atomic_keeps_the_old_file_on_failure(tmp_path, monkeypatch):
     with pytest.raises(OSError):
         write_file_atomic(p, "new")
     assert p.read_text() == "old" and _names(tmp_path) == ["p.h"]
+
+
+def test_a_place_that_cannot_be_written_is_refused_before_any_work(tmp_path, monkeypatch):
+    # a permission test alone passes for root: /proc takes no new folder for anyone
+    if os.path.isdir("/proc") and os.path.ismount("/proc"):
+        with pytest.raises(OutputError, match=r"--out: cannot write to /proc \("):
+            check_target("/proc/acrolearn-no-such/o")
+    ro = tmp_path / "ro"
+    ro.mkdir()
+
+    def refuse(prefix="", dir=None):
+        raise PermissionError(errno.EACCES, "Permission denied", str(dir))
+
+    monkeypatch.setattr(outputs.tempfile, "mkdtemp", refuse)  # a read-only folder, for a user who is not root
+    with pytest.raises(OutputError, match=r"--results: cannot write to .*ro \(Permission denied\)"):
+        check_target(ro / "new" / "o", option="--results")
+    monkeypatch.undo()
+    assert check_target(ro / "new" / "o") == (ro / "new" / "o").resolve()
+    assert _names(ro) == [] and _names(tmp_path) == ["ro"]  # the check leaves nothing behind

@@ -3,7 +3,8 @@
 Every command that writes a folder (``train --out``, ``report --out``, ``study export
 --parquet``, ...) goes through :func:`staged_output`:
 
-1. :func:`check_target` runs before any work.  The target may be missing, an empty
+1. :func:`check_target` runs before any work.  The place must be writable (a folder is
+   made there and removed at once), and the target may be missing, an empty
    folder, or a folder that acrolearn wrote: it holds acrolearn's manifest
    (:data:`MANIFEST`) and nothing the manifest does not list.  Anything else is refused
    with :class:`OutputError` (bad input, exit 2) and left untouched, and so are ``.``, a
@@ -130,6 +131,16 @@ def _foreign(folder: Path, manifest: dict) -> list[str]:
     return sorted(_listing(folder) - allowed)
 
 
+def _check_writable(folder: Path, option: str):
+    """Refuse, before any work, a place where the staging folder cannot be made (a read-only folder or
+    file system, /proc): a folder is made there and removed at once (a permission test alone passes
+    for root).  The staging folder is made in ``folder`` or in a new folder below it."""
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".acrolearn-check-", dir=folder))
+    except OSError as e:
+        raise OutputError(f"{option}: cannot write to {folder} ({e.strerror or e})") from None
+
+
 def check_target(out: Path, *, option: str = "--out", overwrite: bool = False,
                  protect: Iterable[Path | str | None] = ()) -> Path:
     """Check, before any work, that ``out`` may receive a new folder; returns it resolved.
@@ -148,6 +159,7 @@ def check_target(out: Path, *, option: str = "--out", overwrite: bool = False,
         if parent.exists():
             if not parent.is_dir():
                 raise OutputError(f"{option}: {out}: {parent} is a file, not a folder")
+            _check_writable(parent, option)
             break
     if not out.exists():
         if out.is_symlink():

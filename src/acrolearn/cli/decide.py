@@ -15,11 +15,38 @@ from pathlib import Path
 
 from acrolearn.cli.common import STOPPED, _err, _first_line, _open_store, _overrides, _stopped
 
-__all__ = ["apart_folder", "decide_and_record", "results_folder", "write_apart"]
+__all__ = ["apart_folder", "check_results", "decide_and_record", "results_folder", "write_apart"]
+
+
+def _results_root(args) -> Path | None:
+    """``--results DIR`` as a path; an empty DIR is refused (it would write into the working directory)."""
+    from acrolearn.outputs import OutputError
+
+    text = getattr(args, "results", None)
+    if text is None:
+        return None
+    if not str(text).strip():
+        raise OutputError("--results: must be a folder name, got an empty string")
+    return Path(text)
 
 
 def results_folder(args) -> Path | None:
-    return None if args.results is None else Path(args.results) / f"simulation-{args.actuator}"
+    root = _results_root(args)
+    return None if root is None else root / f"simulation-{args.actuator}"
+
+
+def check_results(args, folder: Path | None, out=None) -> None:
+    """Check ``folder`` (``--results DIR/NAME``) before any work, and that it and ``--out`` (``out``)
+    neither are one folder nor hold one another: the second written would replace or break the first."""
+    from acrolearn.cli.common import _check_out
+    from acrolearn.outputs import OutputError
+
+    if folder is not None and out is not None:
+        f, o = Path(folder).resolve(), Path(out).resolve()
+        if f == o or o in f.parents or f in o.parents:
+            how = "are one folder" if f == o else "lie one inside the other"
+            raise OutputError(f"--results: {folder} and --out {out} {how}; choose folders apart")
+    _check_out(folder, overwrite=args.overwrite, option="--results", protect=[args.db])
 
 
 def _claim_data(store, names, actuator, runs, overrides=None):
@@ -127,18 +154,26 @@ def decide_and_record(args, names: list[str], pilot_summary: dict) -> tuple[int,
 
 def apart_folder(args, name: str) -> Path | None:
     """``--results DIR`` of `reproduce rotation|experiment`: DIR/NAME (rotation-ACTUATOR, experiment-twin)."""
-    return None if getattr(args, "results", None) is None else Path(args.results) / name
+    root = _results_root(args)
+    return None if root is None else root / name
 
 
 def write_apart(args, name: str, files, command: str) -> int:
-    """Write the claims of a study judged apart (rotation, experiment) to ``--results``; an exit code."""
+    """Write the claims of a study judged apart (rotation, experiment) to ``--results``; an exit code.
+    Each line says what is saved (``--db``, ``--out``), never more."""
     from acrolearn.outputs import OutputError
     from acrolearn.report.results import write_results
 
+    saved = [f"the runs are saved in {args.db}"] if getattr(args, "db", None) else []
+    if getattr(args, "out", None) is not None:
+        saved.append(f"{args.out} written")
+    note = "; ".join(saved) if saved else "the runs are not saved (no --db)"
     try:
         write_results(apart_folder(args, name), files(), overwrite=args.overwrite, command=command)
+    except STOPPED as e:
+        return _stopped(e, f"{note}; --results not written")
     except OutputError as e:
-        return _err(f"{e} (the runs are saved; run the same command to write the results)", 2)
+        return _err(f"{e} ({note}; --results not written)", 2)
     except OSError as e:
-        return _err(f"--results: {_first_line(e)}", 1)
+        return _err(f"--results: {_first_line(e)} ({note}; --results not written)", 1)
     return 0

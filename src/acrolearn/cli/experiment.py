@@ -114,11 +114,9 @@ def cmd_reproduce_experiment(args) -> int:
         the_plan = plan(study, names, runs, args.episodes, args.seed, base, over)
         out = Path(args.out)
         stage = _check_stage(out, args.overwrite, args.db, study)
-        from acrolearn.cli.common import _check_out
-        from acrolearn.cli.decide import apart_folder
+        from acrolearn.cli.decide import apart_folder, check_results
 
-        _check_out(apart_folder(args, "experiment-twin"), overwrite=args.overwrite, option="--results",
-                   protect=[args.db])
+        check_results(args, apart_folder(args, "experiment-twin"), out)
     except (ConfigError, OutputError) as e:
         return _err(str(e), 2)
     store = None

@@ -37,7 +37,7 @@ from acrolearn.config.presets import load_preset
 
 def cmd_reproduce(args) -> int:
     """``reproduce simulation``: the paper's four simulation studies, then the report."""
-    from acrolearn.cli.decide import decide_and_record, results_folder
+    from acrolearn.cli.decide import check_results, decide_and_record, results_folder
     from acrolearn.experiments.studies import list_studies
     from acrolearn.outputs import OutputError
     from acrolearn.report import ReportInputError, build_db_report
@@ -50,7 +50,7 @@ def cmd_reproduce(args) -> int:
         return _err(f"--max-runs: must be >= --runs ({args.runs}), got {args.max_runs}", 2)
     try:
         _check_out(args.out, overwrite=args.overwrite, protect=[args.db])  # before the studies
-        _check_out(results_folder(args), overwrite=args.overwrite, option="--results", protect=[args.db])
+        check_results(args, results_folder(args), args.out)
     except OutputError as e:
         return _err(str(e), 2)
     names = list(list_studies(paper_only=True))
@@ -212,7 +212,7 @@ def _report_step(args):
 def cmd_reproduce_rotation(args) -> int:
     import time
 
-    from acrolearn.cli.decide import apart_folder, write_apart
+    from acrolearn.cli.decide import apart_folder, check_results, write_apart
     from acrolearn.experiments.rotation import figures, run_rotation, summary
     from acrolearn.outputs import OutputError
     from acrolearn.provenance import provenance
@@ -226,8 +226,7 @@ def cmd_reproduce_rotation(args) -> int:
         # the configuration run_rotation trains (checked here, recorded in the manifest)
         rcfg = load_preset("rotation", {"run.runs": args.runs, "actuator.model": args.actuator, **ov})
         _check_out(args.out, overwrite=args.overwrite, protect=[args.db])  # before training
-        _check_out(apart_folder(args, f"rotation-{args.actuator}"), overwrite=args.overwrite, option="--results",
-                   protect=[args.db])
+        check_results(args, apart_folder(args, f"rotation-{args.actuator}"), args.out)
     except (OutputError, ConfigError) as e:
         return _err(str(e), 2)
     store, code = _open_store(args.db)

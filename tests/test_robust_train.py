@@ -124,6 +124,15 @@ def test_bad_ranges_are_refused_with_one_line(item, field, tmp_path, capsys):
     assert len(err) == 1 and field in err[0] and not out.exists()
 
 
+def test_a_too_long_delay_is_refused_naming_the_allowed_maximum_once():
+    # the message named the limit twice ("MAX_DELAY_STEPS, the kernel's delay buffer = 16 control steps
+    # (MAX_DELAY_STEPS, the kernel's delay buffer = 16) = 160 ms")
+    with pytest.raises(ConfigError) as e:
+        load_preset("ico-physical", {"learner.random_delay_ms": 1000.0})
+    assert str(e.value) == ("learner.random_delay_ms: must round to at most 16 control steps of dt = 0.01 s "
+                            "(160 ms; limit MAX_DELAY_STEPS, the kernel's delay buffer), got 1000")
+
+
 def test_a_randomised_training_records_its_draws():
     cfg = load_preset("ico-physical", {**RANGES, "run.episodes": 2, "run.episode_seconds": 2.0})
     from acrolearn.learning.train import train_batch

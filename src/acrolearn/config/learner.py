@@ -134,6 +134,6 @@ def check_random_delay(le: LearnerParams, dt: float) -> int:
     (one line) above :data:`MAX_DELAY_STEPS`."""
     n = int(round(le.random_delay_ms / 1000.0 / dt))
     if n > MAX_DELAY_STEPS:
-        fail("learner.random_delay_ms", f"must be at most {MAX_DELAY_STEPS} control steps ({MAX_DELAY_STEPS!r}) "
-             f"= {MAX_DELAY_STEPS * dt * 1000:g} ms at dt = {dt:g} s, got {le.random_delay_ms:g}")
+        fail("learner.random_delay_ms", f"must round to at most {int(MAX_DELAY_STEPS)} control steps of dt = {dt:g} s "
+             f"({MAX_DELAY_STEPS * dt * 1000:g} ms; limit {MAX_DELAY_STEPS.name}), got {le.random_delay_ms:g}")
     return n

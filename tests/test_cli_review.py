@@ -166,3 +166,31 @@ def test_a_results_folder_refused_at_the_end_does_not_claim_the_runs_are_saved(t
                  "--out", str(tmp_path / "o")]) == 2
     assert f"(the runs are saved in {tmp_path / 'r.duckdb'}; {tmp_path / 'o'} written; --results not written)" in (
         one_line(capsys))
+
+
+SWEEP = ["robustness", "--train-episodes", "1", "--seeds", "1", "--start-set", "random", "--seconds", "1",
+         "--perturbation", "m2", "--workers", "1"]
+
+
+@pytest.mark.parametrize("option", ["--paper-policy", "--physical-policy", "--robust-policy"])
+def test_robustness_names_the_policy_option_and_reads_every_policy_before_training(option, model, tmp_path, capsys,
+                                                                                   monkeypatch):
+    from acrolearn.learning import train as train_module
+
+    def trained(*a, **k):  # a bad --robust-policy was found after the other two learners were trained
+        raise AssertionError("trained before refusing the input")
+
+    monkeypatch.setattr(train_module, "train", trained)
+    (tmp_path / "mine").mkdir()
+    assert main([*SWEEP, option, str(tmp_path / "mine"), "--out", str(tmp_path / "o")]) == 2
+    assert one_line(capsys) == f"acrolearn: error: {option}: {tmp_path / 'mine'} holds no models/run-*.npz"
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("option", ["--physical-policy", "--robust-policy"])
+def test_robustness_refuses_a_policy_of_the_other_actuator(option, model, tmp_path, capsys):
+    # `model` is a paper-actuator training: its scores came out labelled "(physical actuator)"
+    assert main([*SWEEP, option, str(model), "--out", str(tmp_path / "o")]) == 2
+    line = one_line(capsys)
+    assert line.startswith(f"acrolearn: error: {option}: must be a policy of the physical actuator"), line
+    assert line.endswith("learned on the paper actuator") and not (tmp_path / "o").exists()

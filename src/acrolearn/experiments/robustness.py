@@ -232,6 +232,8 @@ def load_policies(path) -> tuple[list, Config]:
 
 LEARNERS = (("paper learner (paper actuator)", "ico"), ("new learner (physical actuator)", "ico-physical"),
             ("robust learner (physical actuator)", "ico-robust"))
+#: the command-line option that gives each of LEARNERS' policies (named in a refusal)
+POLICY_OPTIONS = ("--paper-policy", "--physical-policy", "--robust-policy")
 
 
 def default_controllers(paper_policy=None, physical_policy=None, train_runs: int = 1, overrides=None,
@@ -247,10 +249,22 @@ def default_controllers(paper_policy=None, physical_policy=None, train_runs: int
     from acrolearn.learning.train import train
 
     out = {}
-    for (label, preset), path in zip(LEARNERS, (paper_policy, physical_policy, robust_policy), strict=True):
+    given = {}  # every policy file is read (and refused) before any learner is trained
+    for (label, preset), path, option in zip(LEARNERS, (paper_policy, physical_policy, robust_policy),
+                                             POLICY_OPTIONS, strict=True):
         if path is not None:
-            pols, pcfg = load_policies(path)
-            out[label] = ("learned", pols, pcfg)
+            try:
+                pols, pcfg = load_policies(path)
+            except ConfigError as e:  # which of the three options it was
+                raise ConfigError(f"{option}: {str(e).removeprefix('policy: ')}") from None
+            want = load_preset(preset).actuator.model
+            if pcfg.actuator.model != want:  # else its scores would be labelled with the other actuator
+                raise ConfigError(f"{option}: must be a policy of the {want} actuator ({label}), got {path}, "
+                                  f"learned on the {pcfg.actuator.model} actuator")
+            given[label] = ("learned", pols, pcfg)
+    for label, preset in LEARNERS:
+        if label in given:
+            out[label] = given[label]
             continue
         try:
             cfg = load_preset(preset, {"run.runs": train_runs, **(overrides or {})})

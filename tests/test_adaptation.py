@@ -188,6 +188,10 @@ QUICK_SWEEP = ["--train-episodes", "1", "--seeds", "1", "--start-set", "random",
     # --adapt's options without --adapt: the full sweep ran (for hours) without what was asked
     (["--adapt-episodes", "3", *QUICK_SWEEP], "--adapt-episodes: only with --adapt"),
     (["--learner", "ico", *QUICK_SWEEP], "--learner: only with --adapt"),
+    # given twice: trained twice (the second replaced the first); the sweep's rows were doubled
+    (["--adapt", "5", "--learner", "ico", "--learner", "ico"], "--learner: ico is given twice"),
+    (["--adapt", "5", "--perturbation", "m2", "--perturbation", "m2"], "--perturbation: m2 is given twice"),
+    ([*QUICK_SWEEP, "--perturbation", "m2"], "--perturbation: m2 is given twice"),
 ])
 def test_bad_adaptation_input_is_one_line_and_exit_2(argv, field, tmp_path, capsys):
     out = tmp_path / "o"

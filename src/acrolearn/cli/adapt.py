@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 
-from acrolearn.cli.common import _check_out, _err, _fault, _Saved, _staged, command_errors
+from acrolearn.cli.common import _check_out, _err, _fault, _once, _Saved, _staged, command_errors
 from acrolearn.config.errors import ConfigError
 
 #: the learners of the adaptation experiment by default: the paper's, the general one, the adaptive one
@@ -51,6 +51,8 @@ def _configs(args) -> list:
     if args.train_runs < 2:
         raise ConfigError(f"--train-runs: must be >= 2 with --adapt (K's interval is a bootstrap over runs, and the "
                           f"reference from scratch has as many; default {ADAPT_RUNS}), got {args.train_runs}")
+    _once("--learner", args.learner)
+    _once("--perturbation", args.perturbation)
     return [load_preset(p, {"run.runs": args.train_runs}) for p in args.learner or DEFAULT_LEARNERS]
 
 

@@ -157,6 +157,17 @@ def _fault(e: BaseException, saved: _Saved) -> int:
                  fault=lambda e: f"{e}; {saved}")
 
 
+def _once(option: str, values) -> None:
+    """ConfigError where a repeatable option names a value twice (it would be run twice, its rows doubled)."""
+    from acrolearn.config.errors import ConfigError
+
+    seen = set()
+    for v in values or ():
+        if v in seen:
+            raise ConfigError(f"{option}: {v} is given twice; give each value once")
+        seen.add(v)
+
+
 def _check_out(out, *, overwrite: bool = False, option: str = "--out", protect=()):
     """Check ``out`` before any work (:func:`acrolearn.outputs.check_target`); OutputError if unusable."""
     from acrolearn.outputs import check_target

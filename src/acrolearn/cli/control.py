@@ -10,6 +10,7 @@ from acrolearn.cli.common import (
     _check_out,
     _err,
     _fault,
+    _once,
     _open_store,
     _overrides,
     _Saved,
@@ -186,6 +187,7 @@ def cmd_robustness(args) -> int:
     args.start_set = SWEEP_DEFAULTS["start_set"] if args.start_set is None else args.start_set
     protect = [args.db, args.paper_policy, args.physical_policy, args.robust_policy]
     try:
+        _once("--perturbation", args.perturbation)
         for p in args.perturbation or []:
             if p not in PERTURBATIONS:
                 raise ConfigError(f"--perturbation: unknown perturbation {p!r}; allowed: {', '.join(PERTURBATIONS)}")

@@ -1,7 +1,7 @@
 """A/B speed of two revisions of acrolearn, interleaved on the same machine.
 
     python benchmarks/ab.py --a 63f237f --b HEAD              # about 3 minutes
-    python benchmarks/ab.py --a main --b HEAD --preset ico-physical --rounds 6
+    python benchmarks/ab.py --a HEAD~1 --b HEAD --preset ico-physical --rounds 6
 
 Each revision is checked out into a temporary git worktree and trained in its own
 subprocess (``PYTHONPATH=<worktree>/src``) through the public API only
@@ -55,7 +55,7 @@ def one(tree: Path, preset: str, overrides: dict) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--a", default="main", help="the base revision (default: main)")
+    ap.add_argument("--a", required=True, help="the base revision (a commit, tag or HEAD~N)")
     ap.add_argument("--b", default="HEAD", help="the revision measured against it (default: HEAD)")
     ap.add_argument("--preset", default="ico", help="the preset trained (default: ico)")
     ap.add_argument("--episodes", type=int, default=60, help="episodes per run (default: 60)")

@@ -1,8 +1,8 @@
 """Speed A/B: policy iteration and the end-to-end rate, this tree against another checkout, back to back.
 
     python benchmarks/bench_speed.py                         # this tree only
-    python benchmarks/bench_speed.py --baseline /tmp/main    # A = that checkout's src/, B = this tree
-    python benchmarks/bench_speed.py --baseline /tmp/main --rounds 3 --episodes 60
+    python benchmarks/bench_speed.py --baseline /tmp/base    # A = that checkout's src/, B = this tree
+    python benchmarks/bench_speed.py --baseline /tmp/base --rounds 3 --episodes 60
 
 Each side runs in its own process (``PYTHONPATH=<side>/src``), A and B alternating for
 ``--rounds`` rounds, so that both see the same machine load; the ratios B / A are taken

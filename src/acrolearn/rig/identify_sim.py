@@ -5,7 +5,7 @@ time-optimal trapezoid with cruise speed ``v`` and acceleration limit ``a``), wi
 command taking effect ``L`` seconds (the latency) after its write, in continuous time.  The
 servo's motion depends on the commands alone, so :func:`servo_pieces` computes it once over a
 whole log, as pieces of constant elbow acceleration.  Link 1 is then integrated piece by
-piece (:func:`acrolearn.dynamics.plant.rk4_segment`, the plant's own RK4, Eq. AcrobotEoM) in
+piece (:func:`acrolearn.dynamics.plant.rk4_segment`, the plant's own RK4 of Eq. (2)) in
 shooting windows, each from its own initial state (:func:`simulate`), so that a chaotic swing
 cannot carry an early error through the whole log.
 """

@@ -194,3 +194,13 @@ def test_robustness_refuses_a_policy_of_the_other_actuator(option, model, tmp_pa
     line = one_line(capsys)
     assert line.startswith(f"acrolearn: error: {option}: must be a policy of the physical actuator"), line
     assert line.endswith("learned on the paper actuator") and not (tmp_path / "o").exists()
+
+
+def test_decide_refuses_a_pilot_too_small_to_size_its_design(tmp_path, capsys):
+    # below MIN_RUNS runs no check has an interval, so Stein's design had nothing to size: it ran no
+    # more runs and wrote a "decided" file with every check undecided
+    db = tmp_path / "r.duckdb"
+    assert main(["reproduce", "simulation", "--decide", "--runs", "2", "--db", str(db), "--out",
+                 str(tmp_path / "o"), "--quiet"]) == 2
+    assert one_line(capsys).startswith("acrolearn: error: --runs: must be >= 3 (MIN_RUNS) with --decide")
+    assert not db.exists() and not (tmp_path / "o").exists()

@@ -53,7 +53,10 @@ def _check_claims(folder: Path, ids: set[str], kinds=("pilot", "decided")) -> li
             for ch in c["checks"]:
                 assert ch["verdict"] in CHECK_VERDICTS and ch["sentence"]
                 if ch["verdict"] != "no data":
-                    assert ch["low"] <= ch["high"]
+                    if ch["low"] is None:  # fewer than MIN_RUNS runs in a configuration: no interval, undecided
+                        assert ch["high"] is None and ch["verdict"] == "undecided"
+                    else:
+                        assert ch["low"] <= ch["high"]
         docs.append(d)
     assert docs and docs[0]["kind"] == "pilot"
     return docs
@@ -130,23 +133,23 @@ def test_decide_writes_results_and_resumes(tmp_path):
     db, names = tmp_path / "r.duckdb", list(list_studies(paper_only=True))
     ov = {"run.episodes": 3, "run.episode_seconds": 2.0}
     with Store(db) as s:
-        run_studies(s, names, "paper", runs=2, overrides=ov, workers=1)
-    args = argparse.Namespace(db=str(db), actuator="paper", runs=2, decide=True, max_runs=3, backend="local",
+        run_studies(s, names, "paper", runs=3, overrides=ov, workers=1)  # a pilot of MIN_RUNS
+    args = argparse.Namespace(db=str(db), actuator="paper", runs=3, decide=True, max_runs=4, backend="local",
                               address=None, workers=1, set=[f"{k}={v}" for k, v in ov.items()],
                               results=str(tmp_path / "res"), overwrite=False)
     code, out = decide_and_record(args, names, {"wall_seconds": 1.0})
     assert code == 0, out
     folder = tmp_path / "res" / "simulation-paper"
     last = _check_folder(folder, len(claims_of(load_claims(), simulation=True)))
-    assert last["kind"] == "decided" and last["design"]["pilot_runs"] == 2
-    assert out["companion_runs_written"] == 2  # tiny episodes: the five after-60 companions are one config
-    grown = [lab for lab, n in last["runs_per_configuration"].items() if n == 3]
+    assert last["kind"] == "decided" and last["design"]["pilot_runs"] == 3
+    assert out["companion_runs_written"] == 3  # tiny episodes: the five after-60 companions are one config
+    grown = [lab for lab, n in last["runs_per_configuration"].items() if n == 4]
     _, configs = _rows(folder / "configurations.csv")
     cids = {r["config_id"] for r in configs if r["label"] in grown}  # tiny episodes: el1..el4 are the ICO
     # and the after-60 companion (one config here, labelled ico) grows with the ICO
     assert grown and out["runs_written"] == len(cids) + ("ico" in grown)
     _, runs = _rows(folder / "runs.csv")
-    assert {int(r["seed"]) for r in runs if r["label"] == grown[0]} == {0, 1, 2}  # run 2: a seed the pilot lacks
+    assert {int(r["seed"]) for r in runs if r["label"] == grown[0]} == {0, 1, 2, 3}  # run 3: a seed the pilot lacks
     # the same command again: nothing more to run (the design is fixed by the pilot alone)
     args.overwrite = True
     code, again = decide_and_record(args, names, {"wall_seconds": 1.0})
@@ -154,7 +157,7 @@ def test_decide_writes_results_and_resumes(tmp_path):
     from acrolearn.report.results import after_companions
     from acrolearn.store import config_id
 
-    (lab, comp), *_ = after_companions("paper", 2, ov)
+    (lab, comp), *_ = after_companions("paper", 3, ov)
     with Store(db) as s:  # the statistic does not change the learning: the same curves
         member = dict(s.study_members("episode-length", "paper"))[lab]
         assert config_id(comp) != member

@@ -37,6 +37,7 @@ from acrolearn.config.presets import load_preset
 
 def cmd_reproduce(args) -> int:
     """``reproduce simulation``: the paper's four simulation studies, then the report."""
+    from acrolearn.analysis.claims import MIN_RUNS
     from acrolearn.cli.decide import check_results, decide_and_record, results_folder
     from acrolearn.experiments.studies import list_studies
     from acrolearn.outputs import OutputError
@@ -46,6 +47,9 @@ def cmd_reproduce(args) -> int:
     if args.max_runs is not None and not args.decide:
         return _err("--max-runs: only with --decide", 2)
     args.max_runs = 100 if args.max_runs is None else args.max_runs
+    if args.decide and args.runs < MIN_RUNS:  # Stein's design reads each check's pilot interval
+        return _err(f"--runs: must be >= {MIN_RUNS} (MIN_RUNS) with --decide: a pilot of fewer runs gives the "
+                    f"checks no interval to size the design from, got {args.runs}", 2)
     if args.decide and args.max_runs < args.runs:
         return _err(f"--max-runs: must be >= --runs ({args.runs}), got {args.max_runs}", 2)
     try:

@@ -42,6 +42,23 @@ def test_bad_runtime_env_is_one_config_error(value, words):
         "py_modules": ["src/acrolearn"]}
 
 
+@pytest.mark.parametrize("content, words", [
+    (b"\xff\xfe{}", r"is not valid JSON \(not UTF-8 text\)"),
+    (b"{not json", "not valid JSON"),
+])
+def test_bad_runtime_env_file_is_one_config_error(content, words, tmp_path):
+    import argparse
+
+    from acrolearn.cli.study import _runtime_env
+    from acrolearn.config.schema import ConfigError
+
+    f = tmp_path / "env.json"
+    f.write_bytes(content)
+    with pytest.raises(ConfigError, match=words) as e:
+        _runtime_env(argparse.Namespace(runtime_env=str(f), backend="ray"))
+    assert str(e.value).startswith("--runtime-env:") and "\n" not in str(e.value)
+
+
 def test_bad_runtime_env_exit_2_nothing_written(tmp_path):
     db = tmp_path / "r.duckdb"
     r = cli("study", "run", "mass", "--db", str(db), "--backend", "ray", "--runtime-env", "[1]", *TINY)

@@ -58,6 +58,18 @@ def test_bad_input_one_line_exit_2(argv, msg, capsys, tmp_path, monkeypatch):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.parametrize("content, msg", [
+    (b"\xff\xfe[imu]\n", "is not valid TOML (not UTF-8 text)"),
+    (b"x = [\n", "is not valid TOML"),
+    (None, "cannot read"),  # a directory
+])
+def test_unusable_config_file_one_line_exit_2(content, msg, capsys, tmp_path):
+    cfg = tmp_path / "rig.toml"
+    cfg.mkdir() if content is None else cfg.write_bytes(content)
+    code, out, err = run(["rig", "calibrate", "--config", str(cfg)], capsys)
+    assert code == 2 and "--config: " in err and str(cfg) in err and msg in err and err.count("\n") == 1, err
+
+
 def test_pi_device_not_answering_exit_1(capsys):
     code, out, err = run(["rig", "check", "--device", "pi"], capsys)
     assert code == 1 and err.startswith("acrolearn: error: imu:") and err.count("\n") == 1

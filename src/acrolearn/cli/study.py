@@ -54,6 +54,8 @@ def _runtime_env(args) -> dict | None:
         except OSError as e:
             raise ConfigError(f"--runtime-env: expected a JSON object or a .json file, cannot read {text!r} "
                               f"({e.strerror or type(e).__name__})") from None
+        except UnicodeDecodeError:
+            raise ConfigError(f"--runtime-env: {text!r} is not valid JSON (not UTF-8 text)") from None
     try:
         env = json.loads(text)
     except ValueError as e:

@@ -255,6 +255,8 @@ def load_settings(path: str | Path | None = None, overrides: dict[str, Any] | No
             text = p.read_text()
         except OSError as e:
             raise ConfigError(f"--config: cannot read {p} ({e.strerror or e})") from None
+        except UnicodeDecodeError:
+            raise ConfigError(f"--config: {p} is not valid TOML (not UTF-8 text)") from None
         try:
             user = tomllib.loads(text)
         except tomllib.TOMLDecodeError as e:

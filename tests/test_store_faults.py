@@ -67,6 +67,13 @@ def _corrupt(kind, real_db, p):
         con.execute("CREATE TABLE meta (key VARCHAR, value VARCHAR)")
         con.execute("INSERT INTO meta VALUES ('format', 'someone-else')")
         con.close()
+    elif kind == "sqlite":  # DuckDB would load (or download) its SQLite extension for it
+        import sqlite3
+
+        con = sqlite3.connect(p)
+        con.execute("CREATE TABLE runs (id INTEGER)")
+        con.commit()
+        con.close()
     elif kind == "newer-schema":
         p.write_bytes(real_db.read_bytes())
         con = duckdb.connect(str(p))
@@ -76,7 +83,7 @@ def _corrupt(kind, real_db, p):
         raise ValueError(kind)
 
 
-KINDS = ["random", "empty", "truncated", "text", "foreign", "other-format", "newer-schema"]
+KINDS = ["random", "empty", "truncated", "text", "sqlite", "foreign", "other-format", "newer-schema"]
 COMMANDS = {
     "status": lambda p, tmp: ["study", "status", "mass", "--db", p],
     "export": lambda p, tmp: ["study", "export", "mass", "--db", p, "--parquet", tmp / "pq"],

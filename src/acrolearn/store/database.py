@@ -21,6 +21,8 @@ def one(cur):
 
 # DuckDB's file: a main header and two database headers of 4096 bytes each, then the blocks
 _HEADER_BYTES = 3 * 4096
+# the main header: a checksum (8 bytes), then these magic bytes
+_MAGIC, _MAGIC_AT = b"DUCK", 8
 
 class Database:
     """Opening, checking, migrating and closing the database file, and its transactions
@@ -48,6 +50,8 @@ class Database:
             self._new = True
             self._beside = [q for q in (self._wal(), self.path.with_name(self.path.name + ".tmp")) if not q.exists()]
             self._make_parents()
+        if exists:
+            self._check_magic()
         self._had_wal = self._wal().exists()  # a WAL replayed at open may leave blocks not yet in the file
         try:
             try:
@@ -130,6 +134,19 @@ class Database:
     @shielded
     def __exit__(self, *exc):
         self.close()
+
+    def _check_magic(self):
+        """A file that is not empty and does not begin with DuckDB's header is refused before DuckDB
+        opens it: DuckDB would take an SQLite file for an attached database and load (or download)
+        its SQLite extension, and fail with an I/O error."""
+        try:
+            with open(self.path, "rb") as f:
+                head = f.read(_MAGIC_AT + len(_MAGIC))
+        except OSError:
+            return  # DuckDB's own open says what is wrong
+        if head and head[_MAGIC_AT:] != _MAGIC:
+            raise StoreInputError(f"--db: {self.path} is not a DuckDB database; give an acrolearn results database "
+                                  "or a new file name")
 
     def _check_format(self) -> str | None:
         """The schema version of an existing file (None for a DuckDB file with no tables yet)."""

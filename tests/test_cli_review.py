@@ -75,6 +75,39 @@ def test_report_run_refuses_a_truncated_trajectory_file(model, tmp_path, capsys)
     assert not (tmp_path / "rep").exists()
 
 
+def _metrics_without_rows(t):
+    return t.slice(0, 0)
+
+
+def _metrics_with_episode(value):
+    def change(t):
+        import pyarrow as pa
+
+        return t.set_column(t.schema.get_field_index("episode"), "episode", pa.array([value] * t.num_rows, pa.int64()))
+    return change
+
+
+@pytest.mark.parametrize("change, words", [
+    (lambda t: t.drop_columns(["mean_reward"]), "lacks the columns ['mean_reward']"),
+    (_metrics_without_rows, "has no rows"),
+    (_metrics_with_episode(0), "every episode one of 1..1"),
+    (_metrics_with_episode(10**12), "every episode one of 1..1"),  # was an allocation of 7 TiB
+])
+def test_report_run_refuses_a_metrics_file_it_cannot_use(change, words, model, tmp_path, capsys):
+    import shutil
+
+    import pyarrow.parquet as pq
+
+    run = tmp_path / "run"
+    shutil.copytree(model, run)
+    mp = run / "metrics.parquet"
+    pq.write_table(change(pq.read_table(mp)), mp)
+    assert main(["report", "--run", str(run), "--out", str(tmp_path / "rep")]) == 2
+    line = one_line(capsys)
+    assert line.startswith("acrolearn: error: --run: cannot read") and "metrics.parquet" in line and words in line
+    assert not (tmp_path / "rep").exists()
+
+
 def _limit_file_size():
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     resource.setrlimit(resource.RLIMIT_FSIZE, (50 * 1024, 50 * 1024))

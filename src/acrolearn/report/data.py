@@ -146,6 +146,9 @@ def experiment_data(store) -> dict[str, dict]:
 
 
 # ----------------------------------------------------------------------------- a training folder
+_METRIC_COLUMNS = ("mean_reward", "mean_energy", "grid_exits")  # of metrics.parquet, per run and episode
+
+
 def run_dir_data(run_dir: Path) -> ConfigData:
     """A ``train --out`` folder: config.toml, metrics.parquet, trajectories.parquet, models/."""
     import pyarrow.parquet as pq
@@ -161,6 +164,14 @@ def run_dir_data(run_dir: Path) -> ConfigData:
     try:
         cfg = Config.from_toml(need[0].read_text())
         m = pq.read_table(need[1]).to_pydict()
+        if lacks := sorted({"run", "episode", *_METRIC_COLUMNS} - set(m)):
+            raise ValueError(f"{need[1].name} lacks the columns {lacks}")
+        if not m["run"]:
+            raise ValueError(f"{need[1].name} has no rows")
+        if not all(isinstance(r, int) for r in m["run"]) or not all(
+                isinstance(e, int) and 1 <= e <= cfg.run.episodes for e in m["episode"]):
+            raise ValueError(f"{need[1].name}: every run must be an integer and every episode one of "
+                             f"1..{cfg.run.episodes} (run.episodes of its config.toml)")
     except Exception as e:
         raise ReportInputError(f"--run: cannot read {run_dir} ({str(e).splitlines()[0]})") from None
     runs = sorted(set(m["run"]))
@@ -195,5 +206,5 @@ def run_dir_data(run_dir: Path) -> ConfigData:
             return None
         return load_model(p)[0].v
 
-    return ConfigData(cfg.name, cfg, config_id(cfg), mat("mean_reward"), mat("mean_energy"), mat("grid_exits"),
+    return ConfigData(cfg.name, cfg, config_id(cfg), *(mat(c) for c in _METRIC_COLUMNS),
                       runs, lambda run: traj.get(run, {}), vals)

@@ -39,9 +39,15 @@ def test_a_bad_set_value_is_refused_even_where_an_option_sets_the_same_field(tmp
     assert "task.target" in one_line(capsys)
 
 
-def test_an_empty_levels_list_is_refused(capsys):
-    assert main(["tune", "--controller", "smc", "--levels", ""]) == 2
-    assert one_line(capsys).startswith("acrolearn: error: --levels:")
+@pytest.mark.parametrize("levels, words", [
+    ("", "a comma-separated list"),
+    ("1,1", "1.0 is given twice"),  # was simulated twice and weighed twice in the score
+    ("0.75,1.0,0.750", "0.75 is given twice"),
+])
+def test_an_empty_levels_list_or_a_level_given_twice_is_refused(levels, words, capsys):
+    assert main(["tune", "--controller", "smc", "--levels", levels]) == 2
+    line = one_line(capsys)
+    assert line.startswith("acrolearn: error: --levels:") and words in line
 
 
 def test_the_scored_window_must_lie_inside_the_run(model, capsys):

@@ -250,6 +250,7 @@ def _levels(text: str) -> tuple[float, ...]:
         raise ConfigError(f"--levels: a comma-separated list of H_d / alpha values in (0, 2); got {text!r}") from None
     if not out or any(not (0.0 < x < 2.0) for x in out):
         raise ConfigError(f"--levels: each H_d / alpha must lie in (0, 2); got {text!r}")
+    _once("--levels", out)  # a level given twice would weigh twice in the score
     return out
 
 

@@ -68,6 +68,18 @@ def test_bad_runtime_env_exit_2_nothing_written(tmp_path):
     assert not db.exists()
 
 
+@pytest.mark.parametrize("address", ["notanaddress", "host:", ":6379", "ray://head:port", "head:99999", "head:0"])
+def test_bad_address_is_refused_before_the_database(address, tmp_path, capsys):
+    from acrolearn.cli import main
+
+    db = tmp_path / "r.duckdb"
+    assert main(["study", "run", "mass", "--db", str(db), "--backend", "ray", "--address", address, "--quiet",
+                 *TINY]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("acrolearn: error: --address: expected HOST:PORT"), lines
+    assert not db.exists()  # was a traceback after the study was registered in a new database
+
+
 def test_worker_running_other_code_is_refused(monkeypatch):
     """A result whose acrolearn version differs from the runner's stops the study (exit 1 in the CLI)."""
     from acrolearn.experiments.backends import BackendError

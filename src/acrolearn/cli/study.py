@@ -107,6 +107,10 @@ def run_studies_cli(names, args, title=None) -> tuple[int, dict | None]:
     try:
         overrides = _overrides(args.set)
         runtime_env = _runtime_env(args)
+        if args.address:
+            from acrolearn.experiments.backends.ray import check_address
+
+            check_address(args.address)
         # validate every configuration before touching the database
         from acrolearn.experiments.studies import get_study, study_members
 

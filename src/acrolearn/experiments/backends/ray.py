@@ -58,16 +58,25 @@ def _ray_task(cfg_toml: str, cid: str, runs: list[int]):  # pragma: no cover - r
     return cid, results, ray.get_runtime_context().get_node_id(), _code()
 
 
-def probe(address: str, timeout: float = 5.0):
-    """Fail fast when nothing answers at a Ray address (ray.init would retry for minutes)."""
+def check_address(address: str) -> tuple[str, int] | None:
+    """``(host, port)`` of a Ray address (None for ``auto`` and ``local``); ConfigError if it is
+    not HOST:PORT or ray://HOST:PORT (checked before the database is opened)."""
     if address in ("auto", "local"):
-        return
+        return None
     hostport = address.split("://", 1)[-1]
     host, _, port = hostport.rpartition(":")
-    if not host or not port.isdigit():
-        raise ConfigError(f"--address: expected HOST:PORT or ray://HOST:PORT, got {address!r}")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ConfigError(f"--address: expected HOST:PORT or ray://HOST:PORT (PORT 1 to 65535), got {address!r}")
+    return host, int(port)
+
+
+def probe(address: str, timeout: float = 5.0):
+    """Fail fast when nothing answers at a Ray address (ray.init would retry for minutes)."""
+    if (hp := check_address(address)) is None:
+        return
+    host, port = hp
     try:
-        with socket.create_connection((host, int(port)), timeout=timeout):
+        with socket.create_connection((host, port), timeout=timeout):
             pass
     except OSError as e:
         raise BackendError(f"--address: the Ray cluster at {address} does not answer "

@@ -39,6 +39,15 @@ def test_a_bad_set_value_is_refused_even_where_an_option_sets_the_same_field(tmp
     assert "task.target" in one_line(capsys)
 
 
+@pytest.mark.parametrize("item", ["task.target=0.8", "task.target_unit=abs"])
+def test_simulate_refuses_a_target_set_that_h_target_would_replace(item, tmp_path, capsys):
+    assert main(["simulate", "--controller", "pumping", "--seconds", "1", "--set", item,
+                 "--out", str(tmp_path / "o")]) == 2  # was run at --h-target's default 1.3, the --set unseen
+    line = one_line(capsys)
+    assert line.startswith(f"acrolearn: error: --set {item.split('=')[0]}:") and "--h-target" in line
+    assert not (tmp_path / "o").exists()
+
+
 @pytest.mark.parametrize("levels, words", [
     ("", "a comma-separated list"),
     ("1,1", "1.0 is given twice"),  # was simulated twice and weighed twice in the score

@@ -59,6 +59,10 @@ def cmd_simulate(args) -> int:
     from acrolearn.sim.rollout import simulate
 
     try:
+        for k in ("task.target", "task.target_unit"):  # --h-target (default 1.3) would replace them unseen
+            if k in _overrides(args.set):
+                raise ConfigError(f"--set {k}: simulate takes the energy target from --h-target (H_d / alpha, "
+                                  "default 1.3); give --h-target instead")
         ov = {"task.target": args.h_target, "task.target_unit": "alpha"}
         if args.actuator:
             ov["actuator.model"] = args.actuator

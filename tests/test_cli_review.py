@@ -199,6 +199,16 @@ def test_reproduce_rotation_refuses_a_results_place_before_training(where, says,
     assert sorted(p.name for p in tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("item, option", [("actuator.model=physical", "--actuator"), ("run.runs=3", "--runs")])
+def test_reproduce_rotation_refuses_a_set_of_what_its_options_label(item, option, no_rotation_training, tmp_path,
+                                                                     capsys):
+    # the --set won: physical runs were labelled paper (summary, rotation-paper/), "1 of 1 runs" of 3
+    assert main([*ROTATION, "--set", item, "--out", str(tmp_path / "o")]) == 2
+    line = one_line(capsys)
+    assert line.startswith(f"acrolearn: error: --set {item.split('=')[0]}:") and f"give {option} instead" in line
+    assert not (tmp_path / "o").exists()
+
+
 def test_a_results_folder_refused_at_the_end_does_not_claim_the_runs_are_saved(tmp_path, capsys, monkeypatch):
     from acrolearn.outputs import OutputError
     from acrolearn.report import results

@@ -223,6 +223,9 @@ def cmd_reproduce_rotation(args) -> int:
     provenance()  # read (and cached) now: the outputs record the code that ran, not a later checkout
     try:
         ov = _overrides(args.set)
+        for k, opt in (("actuator.model", "--actuator"), ("run.runs", "--runs")):  # they label the outputs
+            if k in ov:
+                raise ConfigError(f"--set {k}: reproduce rotation takes it from {opt}; give {opt} instead")
         # the configuration run_rotation trains (checked here, recorded in the manifest)
         rcfg = load_preset("rotation", {"run.runs": args.runs, "actuator.model": args.actuator, **ov})
         _check_out(args.out, overwrite=args.overwrite, protect=[args.db])  # before training

@@ -172,6 +172,25 @@ def test_bad_options_are_refused_in_one_line_with_nothing_written(drawn, tmp_pat
     assert "--window" in _bad(tmp_path, log, capsys, "--window", "0")
 
 
+def _first_seconds(log, tmp_path, seconds):
+    recs = [json.loads(ln) for ln in Path(log).read_text().splitlines()]
+    short = tmp_path / "short.jsonl"
+    short.write_text("".join(json.dumps(r) + "\n" for r in recs if r.get("t", 0.0) < seconds))
+    return short
+
+
+@pytest.mark.parametrize("extra, says", [
+    # one jackknife block: every standard error 0, every parameter "determined"
+    (lambda log, tmp: ["--window", "20"], "--window: the logs give 1 shooting windows of 20 s; a fit needs at least 3"),
+    # its samples weighed twice: the standard errors shrank, undetermined parameters were taken as fitted
+    (lambda log, tmp: ["--log", str(tmp / "." / log.name)], "is given twice; give each value once"),
+], ids=["window-longer-than-the-log", "log-given-twice"])
+def test_a_fit_without_standard_errors_is_refused(drawn, tmp_path, capsys, extra, says):
+    log, _ = drawn
+    short = _first_seconds(log, tmp_path, 25.0)
+    assert says in _bad(tmp_path, short, capsys, *extra(short, tmp_path))
+
+
 def test_rig_learn_raw_imu_logs_every_sample_and_servo_write(tmp_path, capsys):
     out = tmp_path / "learn"
     code, _, err = run(["rig", "learn", "--device", "twin", "--episodes", "1", "--out", out, "--raw-imu",

@@ -16,7 +16,7 @@ import json
 import time
 from pathlib import Path
 
-from acrolearn.cli.common import _check_out, _overrides, _staged, json_option, out_options, set_option
+from acrolearn.cli.common import _check_out, _once, _overrides, _staged, json_option, out_options, set_option
 from acrolearn.cli.rig_common import SEED, _guard, _neutral, _servo_note, _setup, rig_options
 from acrolearn.config.domains import Domain, Limit, arg_type
 from acrolearn.config.schema import ConfigError
@@ -135,6 +135,7 @@ def cmd_identify(args) -> int:
     if args.out is None:
         raise ConfigError("--out: give a new folder for the identified settings")
     out = Path(args.out)
+    _once("--log", [str(Path(p).resolve()) for p in args.log])  # its samples would weigh twice in the fit
     _check_out(out, overwrite=args.overwrite, protect=list(args.log))
     rs = load_settings(args.config, _overrides(args.set))
     cfg = learn_config(rs)

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from acrolearn.config.errors import ConfigError
 from acrolearn.dynamics.plant import D1, KA, KB, KC, M0, plant_array
 from acrolearn.rig.identify_logs import Data, Session, layout
 from acrolearn.rig.identify_sim import elbow_at, servo_pieces, simulate
@@ -109,6 +110,8 @@ def _window_of_rows(d: Data, mask: np.ndarray) -> np.ndarray:
 
 #: consecutive shooting windows deleted together by the jackknife (neighbours share the gyro bias's walk)
 BLOCK_WINDOWS = 2
+#: the fewest shooting windows a fit takes: two jackknife blocks (one block gives standard errors of 0)
+MIN_WINDOWS = BLOCK_WINDOWS + 1
 
 
 def window_scores(J: np.ndarray, r: np.ndarray, window: np.ndarray, n_global: int = 6):
@@ -246,6 +249,9 @@ def fit(sessions: list[Session], rs, cfg, window_s: float = 2.0, hmax: float = 0
     from acrolearn.rig.calibration import model_c
 
     d = layout(sessions, rs.imu, window_s, rs.estimation)
+    if d.w0.size < MIN_WINDOWS:
+        raise ConfigError(f"--window: the logs give {d.w0.size} shooting windows of {window_s:g} s; a fit needs at "
+                          f"least {MIN_WINDOWS} (MIN_WINDOWS): give a shorter --window or a longer log")
     P = plant_array(cfg.plant_params)
     model = Model(d, P, hmax)
     start = np.array([math.radians(rs.servo.speed_dps), rs.servo.accel_limit, rs.twin.latency_s,

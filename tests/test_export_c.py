@@ -348,6 +348,7 @@ def _one_line(err):
     ("missing", "MODEL"), ("folder", "MODEL"), ("text", "MODEL"), ("npz", "MODEL"), ("truncated", "MODEL"),
     ("prefix", "--prefix"), ("prefix_", "--prefix"), ("out_dir", "--c"), ("out_parent", "--c"), ("no_format", "--c"),
     ("out_is_model", "--c"), ("bad_action", "MODEL"),
+    ("out_empty", "--c"), ("out_proc", "--c"),  # were "--c:  is a directory" and exit 1 after the work
 ])
 def test_bad_input_one_line_exit_2_nothing_written(trained, tmp_path, capsys, case, field):
     model = trained["ico"]
@@ -376,6 +377,12 @@ def test_bad_input_one_line_exit_2_nothing_written(trained, tmp_path, capsys, ca
         args[2] = str(work)
     elif case == "out_parent":
         args[2] = str(work / "nosuch" / "policy.h")
+    elif case == "out_empty":
+        args[2] = ""
+    elif case == "out_proc":
+        if not os.path.ismount("/proc"):
+            pytest.skip("no /proc")
+        args[2] = "/proc/policy.h"
     elif case == "no_format":
         args = ["export", str(model)]
     elif case == "bad_action":
@@ -401,6 +408,10 @@ def test_bad_input_one_line_exit_2_nothing_written(trained, tmp_path, capsys, ca
         assert "acrolearn model file" in line or "format" in line
     if case == "bad_action":
         assert "action index 5" in line and "allowed 0..1" in line
+    if case == "out_empty":
+        assert "got an empty string" in line
+    if case == "out_proc":
+        assert "--c: cannot write to /proc" in line
 
 
 def test_bad_input_through_the_console_and_overwrite(trained, tmp_path):

@@ -46,7 +46,7 @@ from acrolearn.learning.modelfile import load_model
 from acrolearn.mdp.encoding import (
     encoded_states,
 )
-from acrolearn.outputs import write_file_atomic
+from acrolearn.outputs import _check_writable, write_file_atomic
 
 __all__ = ["DEFAULT_PREFIX", "c_header", "check_output", "check_prefix", "export_c", "load_policy",
            "written_by_export"]
@@ -56,7 +56,9 @@ __all__ = ["DEFAULT_PREFIX", "c_header", "check_output", "check_prefix", "export
 def check_output(path, field: str = "--c") -> Path:
     """The output file's path: its folder must exist and be writable, and it must not be a folder."""
     p = Path(path)
-    if str(path) in ("", ".", "..") or p.is_dir():
+    if str(path) == "":
+        raise ConfigError(f"{field}: must be the path of a file to write, e.g. policy.h, got an empty string")
+    if str(path) in (".", "..") or p.is_dir():
         raise ConfigError(f"{field}: {path} is a directory; give the path of a file to write, e.g. policy.h")
     parent = p.resolve().parent
     for q in (parent, *parent.parents):
@@ -68,6 +70,7 @@ def check_output(path, field: str = "--c") -> Path:
         raise ConfigError(f"{field}: the folder {parent} does not exist; create it or choose another path")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise ConfigError(f"{field}: cannot write to the folder {parent} (permission denied); choose another path")
+    _check_writable(parent, field)  # a read-only file system, /proc: the permission test passes for root
     return p
 
 

@@ -48,6 +48,23 @@ def test_simulate_refuses_a_target_set_that_h_target_would_replace(item, tmp_pat
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("argv, says", [
+    # --policy was not read at all (a text file passed), the classical controller ran
+    (lambda tmp, pol: ["simulate", "--controller", "pumping", "--seconds", "1", "--policy", pol],
+     "--policy: only with --controller learned"),
+    (lambda tmp, pol: ["simulate", "--controller", "smc", "--seconds", "1", "--policy", pol],
+     "--policy: only with --controller learned"),
+    # the report of a paper-actuator folder was written as asked for "physical"
+    (lambda tmp, pol: ["report", "--run", str(Path(pol).parents[1]), "--actuator", "physical"],
+     "--actuator: only with --db"),
+])
+def test_an_option_the_command_would_ignore_is_refused(argv, says, model, tmp_path, capsys):
+    pol = str(model / "models" / "run-000.npz")
+    assert main([*argv(tmp_path, pol), "--out", str(tmp_path / "o")]) == 2
+    assert says in one_line(capsys)
+    assert not (tmp_path / "o").exists()
+
+
 @pytest.mark.parametrize("levels, words", [
     ("", "a comma-separated list"),
     ("1,1", "1.0 is given twice"),  # was simulated twice and weighed twice in the score

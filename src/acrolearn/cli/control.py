@@ -73,6 +73,9 @@ def cmd_simulate(args) -> int:
         _check_steps(args.seconds, cfg)
         if args.h0 < 0:
             raise ConfigError(f"--h0: must be >= 0 (in units of alpha), got {args.h0}")
+        if args.policy is not None and args.controller != "learned":
+            raise ConfigError(f"--policy: only with --controller learned (the {args.controller} controller has "
+                              "gains, no policy)")
         if args.controller == "learned":
             if not args.policy:
                 raise ConfigError("--policy: the learned controller needs --policy MODEL.npz")

@@ -313,6 +313,22 @@ def test_simulated_seconds_are_limited_by_steps(tmp_path, capsys):
     assert "MAX_STEPS_PER_EPISODE" in C.__all__
 
 
+@pytest.mark.parametrize("argv, opt", [
+    # no step: an IndexError from the rollout (compare smc's after the training)
+    (["simulate", "--controller", "smc", "--seconds", "0.001"], "--seconds"),
+    (["compare", "smc", "--seconds", "0.004", "--runs", "1", "--episodes", "1", "--starts", "1"], "--seconds"),
+    # an empty scored window: every score NaN (robustness's after training the learners)
+    (["evaluate", "--policy", "MODEL", "--seconds", "0.001", "--last-seconds", "0.001", "--runs", "1"], "--seconds"),
+    (["evaluate", "--policy", "MODEL", "--seconds", "2", "--last-seconds", "0", "--runs", "1"], "--last-seconds"),
+    (["robustness", "--seconds", "2", "--last-seconds", "0.001", "--seeds", "1"], "--last-seconds"),
+    (["robustness", "--seconds", "0.001", "--seeds", "1"], "--seconds"),
+], ids=["simulate", "compare", "evaluate-seconds", "evaluate-last", "robustness-last", "robustness-seconds"])
+def test_a_run_or_scored_window_shorter_than_one_step_is_refused(argv, opt, trained, tmp_path, capsys):
+    argv = [str(trained / "models" / "run-000.npz") if a == "MODEL" else a for a in argv]
+    out = [] if argv[0] == "evaluate" else ["--out", str(tmp_path / "o")]
+    assert_refused(main([*argv, *out]), capsys, tmp_path, f"{opt}: must be at least run.dt = 0.01 s")
+
+
 # ----------------------------------------------------------------------------- model files
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):

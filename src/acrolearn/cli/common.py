@@ -168,6 +168,18 @@ def _once(option: str, values) -> None:
         seen.add(v)
 
 
+def _check_step(dt: float, **seconds) -> None:
+    """ConfigError where a closed-loop run or its scored window (``seconds_opt=value``, e.g.
+    ``last_seconds=...``; None: not given) is shorter than one control step ``dt``: it holds no
+    step, and its score is NaN (or the run a traceback)."""
+    from acrolearn.config.errors import ConfigError
+
+    for name, v in seconds.items():
+        if v is not None and v < dt:
+            raise ConfigError(f"--{name.replace('_', '-')}: must be at least run.dt = {dt:g} s (one control step), "
+                              f"got {v:g}")
+
+
 def _check_out(out, *, overwrite: bool = False, option: str = "--out", protect=()):
     """Check ``out`` before any work (:func:`acrolearn.outputs.check_target`); OutputError if unusable."""
     from acrolearn.outputs import check_target

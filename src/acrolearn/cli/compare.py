@@ -7,6 +7,7 @@ import time
 
 from acrolearn.cli.common import (
     _check_out,
+    _check_step,
     _err,
     _fault,
     _open_store,
@@ -25,6 +26,8 @@ def compare_cli(args) -> tuple[int, dict | None]:
     """`compare smc` (also the body of `reproduce smc`)."""
     import numpy as np
 
+    from acrolearn.config.errors import ConfigError
+    from acrolearn.config.presets import load_preset
     from acrolearn.experiments.comparison import figures, metrics_table, run_comparison, train_policies
     from acrolearn.outputs import OutputError
     from acrolearn.provenance import provenance
@@ -34,8 +37,9 @@ def compare_cli(args) -> tuple[int, dict | None]:
         return _err("--runs, --starts: must be >= 1; --seconds: must be > 0", 2), None
     command = "reproduce smc" if args.cmd == "reproduce" else "compare smc"
     try:
+        _check_step(load_preset("ico").run.dt, seconds=args.seconds)  # the comparison's plant (level_config)
         _check_out(args.out, overwrite=args.overwrite, protect=[args.db])  # before training
-    except OutputError as e:
+    except (ConfigError, OutputError) as e:
         return _err(str(e), 2), None
     store, code = _open_store(args.db)
     if code is not None:

@@ -8,6 +8,7 @@ import math
 
 from acrolearn.cli.common import (
     _check_out,
+    _check_step,
     _err,
     _fault,
     _once,
@@ -70,6 +71,7 @@ def cmd_simulate(args) -> int:
         _check_target(cfg)
         if args.seconds <= 0:
             raise ConfigError(f"--seconds: must be > 0, got {args.seconds}")
+        _check_step(cfg.run.dt, seconds=args.seconds)
         _check_steps(args.seconds, cfg)
         if args.h0 < 0:
             raise ConfigError(f"--h0: must be >= 0 (in units of alpha), got {args.h0}")
@@ -148,6 +150,7 @@ def cmd_evaluate(args) -> int:
         if args.set:  # a changed plant; the grid, actions and state encoder must stay the model's
             cfg = cfg.with_overrides(_overrides(args.set))
             pol = TabularPolicy.from_file(args.policy, cfg)
+        _check_step(cfg.run.dt, seconds=args.seconds, last_seconds=last)
         _check_steps(args.seconds, cfg)
     except ConfigError as e:
         return _err(str(e), 2)
@@ -175,6 +178,7 @@ SWEEP_DEFAULTS = {"train_runs": 1, "seeds": 5, "seconds": 600.0, "start_set": "f
 
 
 def cmd_robustness(args) -> int:
+    from acrolearn.config.presets import load_preset
     from acrolearn.experiments.robustness import PERTURBATIONS, default_controllers, figures, run
     from acrolearn.outputs import OutputError
     from acrolearn.provenance import provenance
@@ -202,6 +206,7 @@ def cmd_robustness(args) -> int:
             raise ConfigError("--seeds: must be >= 1; --seconds: must be > 0")
         if args.last_seconds is not None and args.last_seconds > args.seconds:
             raise ConfigError(f"--last-seconds: must be <= --seconds ({args.seconds:g}), got {args.last_seconds:g}")
+        _check_step(load_preset("ico").run.dt, seconds=args.seconds, last_seconds=args.last_seconds)  # the learners' dt
         ov = {}
         if args.train_episodes is not None:
             ov["run.episodes"] = args.train_episodes

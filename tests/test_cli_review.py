@@ -65,6 +65,17 @@ def test_an_option_the_command_would_ignore_is_refused(argv, says, model, tmp_pa
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("group, says", [
+    ("study", "study: choose list, run, status or export"),
+    ("reproduce", "reproduce: choose simulation, smc, all, rotation or experiment"),
+    ("compare", "compare: choose smc"),
+    ("rig", "rig: choose check, calibrate, learn, run, excite or identify"),
+])
+def test_a_command_group_without_its_command_is_one_line(group, says, capsys):
+    assert main([group]) == 2  # was the top-level help on stdout, nothing on stderr
+    assert one_line(capsys) == f"acrolearn: error: {says}"
+
+
 @pytest.mark.parametrize("levels, words", [
     ("", "a comma-separated list"),
     ("1,1", "1.0 is given twice"),  # was simulated twice and weighed twice in the score

@@ -34,6 +34,15 @@ def make_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _choose(parser: argparse.ArgumentParser, cmd: str) -> str | None:
+    """``study: choose list, run, status or export``: what the group ``cmd`` takes (None: not a group)."""
+    group = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[cmd]
+    names = [n for a in group._actions if isinstance(a, argparse._SubParsersAction) for n in a.choices]
+    if not names:
+        return None
+    return f"{cmd}: choose {names[0]}" if len(names) == 1 else f"{cmd}: choose {', '.join(names[:-1])} or {names[-1]}"
+
+
 def _on_sigterm(signum, frame):
     import multiprocessing
 
@@ -83,6 +92,8 @@ def main(argv=None) -> int:
             print(f"acrolearn: error: {e}", file=sys.stderr)
             return 2
         if not getattr(args, "func", None):
+            if args.cmd is not None and (choose := _choose(parser, args.cmd)):  # a group without its command
+                return _err(choose, 2)
             parser.print_help()
             return 2
         from acrolearn._extras import check_command  # an extra the command needs is missing: one line, exit 2

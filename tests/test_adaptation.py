@@ -173,7 +173,7 @@ QUICK_SWEEP = ["--train-episodes", "1", "--seeds", "1", "--start-set", "random",
 @pytest.mark.parametrize("argv, field", [
     (["--adapt", "5", "--perturbation", "noise"], "--perturbation"),
     (["--adapt", "5", "--perturbation", "bogus"], "--perturbation"),
-    (["--adapt", "5", "--learner", "no-such-preset"], "no-such-preset"),
+    (["--adapt", "5", "--learner", "no-such-preset"], "--learner: unknown preset 'no-such-preset'; allowed: "),
     (["--adapt", "5", "--physical-policy", "m.npz"], "--adapt"),
     (["--adapt", "5", "--train-episodes", "3"], "--train-episodes"),
     (["--adapt", "0"], "--adapt"),

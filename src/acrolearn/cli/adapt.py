@@ -53,7 +53,13 @@ def _configs(args) -> list:
                           f"reference from scratch has as many; default {ADAPT_RUNS}), got {args.train_runs}")
     _once("--learner", args.learner)
     _once("--perturbation", args.perturbation)
-    return [load_preset(p, {"run.runs": args.train_runs}) for p in args.learner or DEFAULT_LEARNERS]
+    cfgs = []
+    for p in args.learner or DEFAULT_LEARNERS:
+        try:
+            cfgs.append(load_preset(p, {"run.runs": args.train_runs}))
+        except ConfigError as e:  # the line names the option (it said "preset:")
+            raise ConfigError(f"--learner: {str(e).removeprefix('preset: ')}") from None
+    return cfgs
 
 
 def cmd_adapt(args) -> int:

@@ -193,6 +193,18 @@ def test_locked_database_exit_1_one_line(command, locked_db, tmp_path, capsys):
     assert one_line(err) and "locked by another process" in err and str(locked_db) in err, err
 
 
+@pytest.mark.parametrize("where", ["x.duckdb", "sub/x.duckdb"])
+@pytest.mark.parametrize("command", ["train", "study-run"])
+def test_new_db_where_nothing_can_be_written_exit_2_before_any_work(command, where, tmp_path, capsys):
+    """/proc (a file system that takes no new files; a permission test alone passes for root) is
+    refused like an --out there (it was exit 1, an I/O error of DuckDB's)."""
+    if not os.path.ismount("/proc"):
+        pytest.skip("no /proc")
+    rc, err = run_cli(capsys, *COMMANDS[command](f"/proc/acrolearn-test/{where}", tmp_path))
+    assert rc == 2, err
+    assert one_line(err) and "--db: cannot write to /proc" in err, err
+
+
 # ----------------------------------------------------------------------------- a new database that fails
 def _fsize_child(limit):
     def pre():  # a file-size limit, which DuckDB's own writes hit

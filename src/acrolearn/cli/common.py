@@ -195,9 +195,28 @@ def _open_store(db):
     if db is None:
         return None, None
     try:
+        _check_new_db(db)
+    except command_errors() as e:
+        return None, _err(str(e), exit_code(e))
+    try:
         return Store(db), None
     except (StoreInputError, StoreRuntimeError) as e:
         return None, _err(str(e), exit_code(e))
+
+
+def _check_new_db(db):
+    """A new ``--db`` in a place that cannot be written (a read-only folder or file system, /proc) is
+    refused like an ``--out`` there (OutputError, exit 2), before any work."""
+    from pathlib import Path
+
+    from acrolearn.outputs import _check_writable
+
+    p = Path(db)
+    if p.exists() or p.is_symlink():
+        return
+    parent = next((q for q in p.absolute().parents if q.exists()), None)
+    if parent is not None and parent.is_dir():
+        _check_writable(parent, "--db")
 
 
 def _open_read(db):

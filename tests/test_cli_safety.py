@@ -21,6 +21,7 @@ import pytest
 
 from acrolearn import outputs
 from acrolearn.cli import main
+from acrolearn.cli.common import Terminated
 from acrolearn.outputs import MANIFEST
 
 TRAIN = ["train", "--episodes", "1", "--episode-seconds", "2", "--runs", "1", "--no-greedy", "--quiet",
@@ -253,6 +254,36 @@ def test_ctrl_c_during_training(tmp_path, capsys, monkeypatch):
     assert main([*TRAIN, "--out", str(tmp_path / "o")]) == 130
     assert _one_line(capsys.readouterr().err) == "acrolearn: error: interrupted; nothing written"
     assert list(tmp_path.iterdir()) == []
+
+
+def _wrapped(stop):
+    def raise_wrapped(*a, **k):  # what numba's dispatcher returns when Ctrl-C lands in its unpickling callback
+        try:
+            raise stop()
+        except BaseException as e:
+            raise SystemError("CPUDispatcher(<function q_values>) returned a result with an exception set") from e
+    return raise_wrapped
+
+
+@pytest.mark.parametrize("stop, code, line", [
+    (KeyboardInterrupt, 130, "acrolearn: error: interrupted; nothing written"),
+    (Terminated, 143, "acrolearn: error: terminated; nothing written"),
+])
+def test_ctrl_c_inside_numbas_dispatcher_during_training(stop, code, line, tmp_path, capsys, monkeypatch):
+    import acrolearn.learning.train
+
+    monkeypatch.setattr(acrolearn.learning.train, "train", _wrapped(stop))  # was a SystemError traceback, exit 1
+    assert main([*TRAIN, "--out", str(tmp_path / "o")]) == code
+    assert _one_line(capsys.readouterr().err) == line
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_ctrl_c_inside_numbas_dispatcher_where_no_command_catches_it(tmp_path, capsys, monkeypatch):
+    from acrolearn.experiments import studies
+
+    monkeypatch.setattr(studies, "execute", _wrapped(KeyboardInterrupt))
+    assert main(["study", "run", "mass", "--db", str(tmp_path / "r.duckdb"), "--runs", "1", "--quiet"]) == 130
+    assert _one_line(capsys.readouterr().err) == "acrolearn: error: interrupted"
 
 
 def test_ctrl_c_during_a_database_write(tmp_path, capsys, monkeypatch):

@@ -17,7 +17,7 @@ import signal
 import sys
 
 from acrolearn.cli import compare, control, export, presets, report, reproduce, rig, study, train
-from acrolearn.cli.common import Terminated, UsageError, _err, _Parser
+from acrolearn.cli.common import Terminated, UsageError, _err, _Parser, exit_code
 
 #: the command groups, in the order of ``acrolearn --help``
 GROUPS = (presets, train, study, control, compare, rig, report, reproduce, export)
@@ -105,6 +105,10 @@ def main(argv=None) -> int:
         return _err("interrupted", 130)
     except Terminated:
         return _err("terminated", 143)
+    except SystemError as e:  # Ctrl-C or SIGTERM inside numba's dispatcher, where no command caught it
+        if (code := exit_code(e)) in (130, 143):
+            return _err("interrupted" if code == 130 else "terminated", code)
+        raise
     except Exception as e:  # a database fault found mid-command (a corrupt block read late): one line
         store = sys.modules.get("acrolearn.store")
         if store is not None and isinstance(e, (store.StoreInputError, store.StoreRuntimeError)):

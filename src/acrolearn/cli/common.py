@@ -68,11 +68,20 @@ def _loaded(names) -> tuple:
     return tuple(getattr(sys.modules[m], n) for m, n in names if m in sys.modules)
 
 
+def _unwrapped(e: BaseException) -> BaseException:
+    """A Ctrl-C or SIGTERM that arrived inside a C extension's callback (numba's dispatcher unpickling a
+    compiled function's globals) comes back as a SystemError caused by it: that interrupt; else ``e``."""
+    if isinstance(e, SystemError) and isinstance(e.__cause__, STOPPED):
+        return e.__cause__
+    return e
+
+
 def exit_code(e: BaseException) -> int | None:
     """The command line's one exception-to-exit-code mapping: 130 for Ctrl-C, 143 for SIGTERM,
     2 for bad input (a config, argument, file or output target that cannot be used: ``ConfigError``,
     ``OutputError``, ``StoreInputError``, ``ReportInputError``), 1 for a run-time fault (a database
     fault, ``StoreRuntimeError``; a failed write, ``OSError``); None for anything else (a bug)."""
+    e = _unwrapped(e)
     if isinstance(e, Terminated):
         return 143
     if isinstance(e, KeyboardInterrupt):
@@ -86,8 +95,9 @@ def exit_code(e: BaseException) -> int | None:
 
 def command_errors() -> tuple:
     """The exceptions :func:`exit_code` maps, for a command's one ``except``:
-    ``except command_errors() as e: return _fail(e, ...)`` (evaluated when an exception arrives)."""
-    return (*STOPPED, *_loaded(BAD_INPUT), *_loaded(FAULTS), OSError)
+    ``except command_errors() as e: return _fail(e, ...)`` (evaluated when an exception arrives); a
+    SystemError too, for an interrupt that numba's dispatcher wrapped (:func:`_unwrapped`)."""
+    return (*STOPPED, *_loaded(BAD_INPUT), *_loaded(FAULTS), OSError, SystemError)
 
 
 def _fail(e: BaseException, stopped: str | None, *, write=None, bad=str, fault=str) -> int:
@@ -95,6 +105,7 @@ def _fail(e: BaseException, stopped: str | None, *, write=None, bad=str, fault=s
     ``terminated; ...``; ``interrupted`` alone where ``stopped`` is None), ``bad(e)`` for bad
     input, ``write(first line of e)`` for a failed write (an OSError; ``fault(e)`` where ``write``
     is not given) and ``fault(e)`` for a database fault.  ``stopped`` says what was saved."""
+    e = _unwrapped(e)
     code = exit_code(e)
     if code in (130, 143):
         return _stopped(e, stopped) if stopped is not None else _err(

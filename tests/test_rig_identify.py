@@ -132,6 +132,12 @@ def _still(lines):
     return "".join(json.dumps(r) + "\n" for r in recs)
 
 
+def _gzipped(lines):
+    import gzip
+
+    return gzip.compress("".join(lines).encode())
+
+
 def _no_raw(lines):
     return "".join(ln for ln in lines if '"type":"imu"' not in ln)
 
@@ -151,17 +157,20 @@ def _nonfinite(kind, key, value):
 @pytest.mark.parametrize("make, says", [(_empty, "is empty"), (_cut, "truncated mid-line"),
                                         (_other_rig, "another rig configuration (imu.radius"),
                                         (_still, "no excitation"), (_no_raw, "no raw IMU samples"),
+                                        # was "its last line is cut short (truncated mid-line)"
+                                        (_gzipped, "the log is gzip-compressed; give it decompressed"),
                                         # NaN gyro samples made the fit's start NaN: a traceback from scipy
                                         (_nonfinite("imu", "g", [math.nan] * 3), "not a finite number"),
                                         (_nonfinite("imu", "t", math.inf), "not a finite number"),
                                         (_nonfinite("servo", "u_deg", math.nan), "not a finite number"),
                                         (_nonfinite("bias", "bias_dps", -math.inf), "not a finite number")],
-                         ids=["empty", "truncated", "other-rig", "no-excitation", "no-raw", "nan-gyro", "inf-time",
-                              "nan-servo", "inf-bias"])
+                         ids=["empty", "truncated", "other-rig", "no-excitation", "no-raw", "gzip", "nan-gyro",
+                              "inf-time", "nan-servo", "inf-bias"])
 def test_a_bad_log_is_refused_in_one_line_with_nothing_written(drawn, tmp_path, capsys, make, says):
     log, _ = drawn
     bad = tmp_path / "bad.jsonl"
-    bad.write_text(make(Path(log).read_text().splitlines(keepends=True)))
+    text = make(Path(log).read_text().splitlines(keepends=True))
+    bad.write_bytes(text if isinstance(text, bytes) else text.encode())
     assert says in _bad(tmp_path, bad, capsys)
 
 

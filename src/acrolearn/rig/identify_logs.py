@@ -84,6 +84,8 @@ def read_log(path, rs, cfg) -> list[Session]:
         raise ConfigError(f"--log: cannot read {p} ({e.strerror or e})") from None
     if not data.strip():
         _fail(p, "the log is empty; record one with `acrolearn rig excite` (or `rig learn --raw-imu`)")
+    if data.startswith(b"\x1f\x8b"):  # not "cut short": the compressed logs of `reproduce experiment`
+        _fail(p, "the log is gzip-compressed; give it decompressed (gunzip -k FILE)")
     if not data.endswith(b"\n"):
         _fail(p, "its last line is cut short (truncated mid-line); a log the runtime closed ends in a newline")
     want = _fingerprint(rs.to_dict(), cfg.to_dict())

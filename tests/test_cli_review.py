@@ -237,6 +237,18 @@ def test_reproduce_rotation_refuses_a_set_of_what_its_options_label(item, option
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("command", [["study", "run", "mass"], ["reproduce", "simulation"]])
+@pytest.mark.parametrize("item, option", [("actuator.model=physical", "--actuator"), ("run.runs=3", "--runs")])
+def test_a_study_refuses_a_set_of_what_its_options_register(command, item, option, tmp_path, capsys):
+    # the --set won: physical runs were registered (and reported) as the paper actuator's study
+    db = tmp_path / "r.duckdb"
+    assert main([*command, "--db", str(db), "--set", item, "--out", str(tmp_path / "o"), "--quiet"]
+                if command[0] == "reproduce" else [*command, "--db", str(db), "--set", item, "--quiet"]) == 2
+    line = one_line(capsys)
+    assert line.startswith(f"acrolearn: error: --set {item.split('=')[0]}:") and f"give {option} instead" in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
 def test_a_results_folder_refused_at_the_end_does_not_claim_the_runs_are_saved(tmp_path, capsys, monkeypatch):
     from acrolearn.outputs import OutputError
     from acrolearn.report import results

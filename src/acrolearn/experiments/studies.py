@@ -56,6 +56,9 @@ def get_study(name: str) -> Study:
 
 def study_members(study: Study, actuator: str, runs: int, overrides: dict | None = None) -> list[tuple[str, Config]]:
     """(label, config) of every configuration of a study under ``actuator``."""
+    for k, opt in (("actuator.model", "--actuator"), ("run.runs", "--runs")):  # the study is registered by them
+        if k in (overrides or {}):
+            raise ConfigError(f"--set {k}: a study takes it from {opt}; give {opt} instead")
     ov = {"actuator.model": actuator, "run.runs": runs, **(overrides or {})}
     return [(label, load_preset(label, ov)) for label in study.configs]
 

@@ -76,6 +76,17 @@ def test_a_command_group_without_its_command_is_one_line(group, says, capsys):
     assert one_line(capsys) == f"acrolearn: error: {says}"
 
 
+def test_report_of_an_actuator_the_database_does_not_hold_says_which_it_holds(tmp_path, capsys):
+    import gzip
+
+    db = tmp_path / "v1.duckdb"  # the general study of the paper actuator (1 run)
+    db.write_bytes(gzip.decompress((Path(__file__).parent / "data" / "store-v1-general.duckdb.gz").read_bytes()))
+    assert main(["report", "--db", str(db), "--actuator", "physical", "--out", str(tmp_path / "rep")]) == 2
+    line = one_line(capsys)  # was "holds no study or training yet"
+    assert line.startswith("acrolearn: error: --actuator: ") and "holds no study of the physical actuator" in line
+    assert "give --actuator paper" in line and not (tmp_path / "rep").exists()
+
+
 @pytest.mark.parametrize("levels, words", [
     ("", "a comma-separated list"),
     ("1,1", "1.0 is given twice"),  # was simulated twice and weighed twice in the score

@@ -67,6 +67,11 @@ def build_db_report(store, out: Path, actuators: list[str] | None = None, *, ove
     robust = store.robustness_rows()
     exps = experiment_data(store)
     if not studies and not comparisons and not robust and not exps:
+        held = sorted({s["actuator"] for s in store.studies()}) if actuators else []
+        if held:  # it holds studies, of the other actuator
+            raise ReportInputError(f"--actuator: {store.path} holds no study of the {' or '.join(actuators)} "
+                                   f"actuator; it holds the {' and '.join(held)} actuator's (give --actuator "
+                                   f"{held[0]} or leave --actuator out)")
         raise ReportInputError(f"--db: {store.path} holds no study or training yet (run `acrolearn study run` or "
                                "`acrolearn train --db`)")
 

@@ -154,6 +154,9 @@ def test_sizes_are_refused_with_a_named_limit_and_an_estimate():
         P.load_preset("ico", {"run.dt": 1e-9})
     with pytest.raises(ConfigError, match=r"run.seed: run.seed \+ run.runs - 1"):
         P.load_preset("ico", {"run.seed": C.SEED_MAX})
+    with pytest.raises(ConfigError, match=r"run.episode_seconds: must be at least one time step \(run.dt = 1000 s\), "
+                                          r"got 2$"):  # named neither dt nor the values
+        P.load_preset("ico", {"run.dt": 1000.0, "run.episode_seconds": 2.0})
     # the estimate is the model's arrays, as the learner allocates them
     from acrolearn.learning.model import TabularModel
 

@@ -232,7 +232,8 @@ class RunParams:
             fail("run.episode_seconds", f"episode_seconds / dt = {steps:.4g} steps per episode; allowed at most "
                  f"{MAX_STEPS_PER_EPISODE:,} (MAX_STEPS_PER_EPISODE)")
         if self.steps_per_episode < 1:
-            fail("run.episode_seconds", "must be at least one time step dt")
+            fail("run.episode_seconds", f"must be at least one time step (run.dt = {self.dt:g} s), "
+                 f"got {self.episode_seconds:g}")
 
     @property
     def steps_per_episode(self) -> int:

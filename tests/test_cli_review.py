@@ -87,6 +87,25 @@ def test_report_of_an_actuator_the_database_does_not_hold_says_which_it_holds(tm
     assert "give --actuator paper" in line and not (tmp_path / "rep").exists()
 
 
+@pytest.mark.parametrize("argv, says", [
+    # Path("") is the working directory: the lines said ". is a directory", "cannot read .", ...
+    (TRAIN + ["--db", ""], "--db: must be a file name, got an empty string"),
+    (["study", "status", "mass", "--db", ""], "--db: must be a file name, got an empty string"),
+    (["rig", "check", "--config", ""], "--config: must be a file name, got an empty string"),
+    (["rig", "identify", "--log", "", "--out", "OUT"], "--log: must be a file name, got an empty string"),
+    (["evaluate", "--policy", ""], "policy: must be a file name (MODEL.npz), got an empty string"),
+    (["robustness", "--paper-policy", "", "--seeds", "1"], "--paper-policy: must be a file or folder name"),
+    (["rig", "run", "--policy", "", "--out", "OUT"], "--policy: must be a file name (MODEL.npz), got an empty"),
+    (["export", "", "--c", "OUT"], "MODEL: must be the name of an acrolearn model file"),
+], ids=["train-db", "status-db", "rig-config", "identify-log", "evaluate-policy", "robustness-policy", "rig-run",
+        "export"])
+def test_an_empty_file_name_is_refused_as_such(argv, says, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main([str(tmp_path / "o") if a == "OUT" else a for a in argv]) == 2
+    assert says in one_line(capsys)
+    assert list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.parametrize("levels, words", [
     ("", "a comma-separated list"),
     ("1,1", "1.0 is given twice"),  # was simulated twice and weighed twice in the score

@@ -275,6 +275,8 @@ def _num(x) -> str:
 
 @_guard
 def cmd_run(args) -> int:
+    if args.policy == "":
+        raise ConfigError("--policy: must be a file name (MODEL.npz), got an empty string")
     if not Path(args.policy).is_file():
         raise ConfigError(f"--policy: {args.policy} is not a file")
     out = Path(args.out)

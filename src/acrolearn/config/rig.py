@@ -249,6 +249,8 @@ def default_toml_text() -> str:
 def load_settings(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> RigSettings:
     """The defaults, a user TOML file over them (missing keys keep the defaults), then overrides."""
     d = tomllib.loads(default_toml_text())
+    if path is not None and str(path) == "":  # Path("") is the working directory
+        raise ConfigError("--config: must be a file name, got an empty string")
     if path is not None:
         p = Path(path)
         try:

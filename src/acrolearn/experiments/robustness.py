@@ -240,6 +240,8 @@ def load_policies(path) -> tuple[list, Config]:
     every ``models/run-*.npz``, which must share one config); with that config."""
     from pathlib import Path
 
+    if str(path) == "":  # Path("") is the working directory
+        raise ConfigError("policy: must be a file or folder name (MODEL.npz or a training folder), got an empty string")
     path = Path(path)
     files = sorted((path / "models").glob("run-*.npz")) if path.is_dir() else [path]
     if not files:

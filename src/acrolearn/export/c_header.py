@@ -91,6 +91,8 @@ def load_policy(path) -> tuple[np.ndarray, Config, dict, str]:
     """Read MODEL.npz: ``(policy, config, meta, config_toml)``; ConfigError naming MODEL if unusable."""
     p = Path(path)
     what = "an acrolearn model file (MODEL.npz, e.g. runs/ico/models/run-000.npz from `acrolearn train --out`)"
+    if str(path) == "":
+        raise ConfigError(f"MODEL: must be the name of {what}, got an empty string")
     if not p.exists():
         raise ConfigError(f"MODEL: {path} does not exist; expected {what}")
     if p.is_dir():

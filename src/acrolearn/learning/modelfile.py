@@ -94,6 +94,8 @@ def load_model(path: Path, expect: Config | None = None) -> tuple[TabularModel, 
     import zipfile
     import zlib
 
+    if str(path) == "":  # Path("") is the working directory
+        raise ConfigError("policy: must be a file name (MODEL.npz), got an empty string")
     path = Path(path)
 
     def bad(msg):

@@ -77,6 +77,8 @@ def _finite(cur: dict, kind: str) -> bool:
 
 def read_log(path, rs, cfg) -> list[Session]:
     """The sessions of one log, checked against the rig settings ``rs`` and config ``cfg``."""
+    if str(path) == "":  # Path("") is the working directory
+        raise ConfigError("--log: must be a file name, got an empty string")
     p = Path(path)
     try:
         data = p.read_bytes()

@@ -32,6 +32,8 @@ class Database:
     def __init__(self, path: str | Path, read_only: bool = False, create: bool = True):
         import duckdb
 
+        if str(path) == "":  # Path("") is the working directory
+            raise StoreInputError("--db: must be a file name, got an empty string")
         self.path = Path(path)
         self.read_only = read_only
         self.schema_version = SCHEMA_VERSION  # of the open file (an older one only if it could not be migrated)

@@ -106,6 +106,18 @@ def test_an_empty_file_name_is_refused_as_such(argv, says, tmp_path, capsys, mon
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("argv", [["study", "list", "--json"], ["presets", "--json"], ["study", "list"]])
+def test_a_reader_of_stdout_that_went_away_is_no_traceback(argv):
+    r, w = os.pipe()
+    os.close(r)  # `acrolearn ... | head -c 10`, head gone before the output
+    try:
+        p = subprocess.run([sys.executable, "-m", "acrolearn", *argv], stdout=w, stderr=subprocess.PIPE, text=True,
+                           env={**os.environ, "PYTHONPATH": SRC}, timeout=120)
+    finally:
+        os.close(w)
+    assert p.returncode == 1 and p.stderr == "", p.stderr  # was BrokenPipeError's traceback
+
+
 @pytest.mark.parametrize("levels, words", [
     ("", "a comma-separated list"),
     ("1,1", "1.0 is given twice"),  # was simulated twice and weighed twice in the score

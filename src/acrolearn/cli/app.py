@@ -3,10 +3,11 @@
 
 Exit codes: 0 success; 2 bad input (config, argument, file), with one line naming the
 field and what is allowed, and nothing written; 1 a failure at run time (disk full, a
-file-size limit, a locked database), with one line; 130 Ctrl-C and 143 SIGTERM, with one
-line that says what was saved.  Every output folder goes through
-:func:`acrolearn.outputs.staged_output`: checked before any work, written to a staging
-folder, moved into place when complete; a folder acrolearn did not write is never replaced.
+file-size limit, a locked database), with one line (none when the reader of stdout went away:
+``| head``); 130 Ctrl-C and 143 SIGTERM, with one line that says what was saved.  Every output
+folder goes through :func:`acrolearn.outputs.staged_output`: checked before any work, written to
+a staging folder, moved into place when complete; a folder acrolearn did not write is never
+replaced.
 """
 
 from __future__ import annotations
@@ -109,6 +110,9 @@ def main(argv=None) -> int:
         if (code := exit_code(e)) in (130, 143):
             return _err("interrupted" if code == 130 else "terminated", code)
         raise
+    except BrokenPipeError:  # the reader of stdout went away (`acrolearn study list --json | head -c 100`)
+        _stdout_to_devnull()  # nor a traceback from the flush at exit; the reader has what it wanted
+        return 1
     except Exception as e:  # a database fault found mid-command (a corrupt block read late): one line
         store = sys.modules.get("acrolearn.store")
         if store is not None and isinstance(e, (store.StoreInputError, store.StoreRuntimeError)):
@@ -118,6 +122,15 @@ def main(argv=None) -> int:
         if old is not None:
             signal.signal(signal.SIGTERM, old)
             sys.unraisablehook = old_hook
+
+
+def _stdout_to_devnull():
+    try:
+        fd = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(fd, sys.stdout.fileno())
+        os.close(fd)
+    except (OSError, ValueError):
+        pass
 
 
 def entry() -> None:

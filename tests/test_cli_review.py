@@ -118,6 +118,17 @@ def test_a_reader_of_stdout_that_went_away_is_no_traceback(argv):
     assert p.returncode == 1 and p.stderr == "", p.stderr  # was BrokenPipeError's traceback
 
 
+@pytest.mark.parametrize("argv", [["study", "list", "--json"], ["presets"]])
+def test_stdout_on_a_full_disk_is_one_line(argv):
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full")
+    with open("/dev/full", "w") as full:
+        p = subprocess.run([sys.executable, "-m", "acrolearn", *argv], stdout=full, stderr=subprocess.PIPE, text=True,
+                           env={**os.environ, "PYTHONPATH": SRC}, timeout=120)
+    assert p.returncode == 1, p.stderr  # was OSError's traceback
+    assert p.stderr == "acrolearn: error: writing the output failed: No space left on device\n", p.stderr
+
+
 @pytest.mark.parametrize("levels, words", [
     ("", "a comma-separated list"),
     ("1,1", "1.0 is given twice"),  # was simulated twice and weighed twice in the score

@@ -113,6 +113,10 @@ def main(argv=None) -> int:
     except BrokenPipeError:  # the reader of stdout went away (`acrolearn study list --json | head -c 100`)
         _stdout_to_devnull()  # nor a traceback from the flush at exit; the reader has what it wanted
         return 1
+    except OSError as e:  # printing the result failed (stdout on a full disk); a command's own writes say so
+        _stdout_to_devnull()
+        return _err(f"{e.filename}: {e.strerror}" if e.filename else f"writing the output failed: {e.strerror or e}",
+                    1)
     except Exception as e:  # a database fault found mid-command (a corrupt block read late): one line
         store = sys.modules.get("acrolearn.store")
         if store is not None and isinstance(e, (store.StoreInputError, store.StoreRuntimeError)):

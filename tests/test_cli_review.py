@@ -65,6 +65,14 @@ def test_an_option_the_command_would_ignore_is_refused(argv, says, model, tmp_pa
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("option", [["--train-episodes", "5"], ["--train-runs", "3"]])
+def test_robustness_refuses_training_options_when_every_policy_is_given(option, tmp_path, capsys):
+    policies = ["--paper-policy", "a.npz", "--physical-policy", "b.npz", "--robust-policy", "c.npz"]
+    assert main(["robustness", *policies, *option, "--out", str(tmp_path / "o")]) == 2  # was ignored
+    assert f"{option[0]}: only when a learner is trained here" in one_line(capsys)
+    assert list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.parametrize("group, says", [
     ("study", "study: choose list, run, status or export"),
     ("reproduce", "reproduce: choose simulation, smc, all, rotation or experiment"),

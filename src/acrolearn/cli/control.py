@@ -192,6 +192,11 @@ def cmd_robustness(args) -> int:
                           ("--learner", getattr(args, "learner", None))):
         if value is not None:  # else the sweep would run, for hours, without what was asked
             return _err(f"{option}: only with --adapt EPISODE (the plant changes while the learners keep learning)", 2)
+    if None not in (args.paper_policy, args.physical_policy, args.robust_policy):  # no learner is trained here
+        for option, value in (("--train-episodes", args.train_episodes), ("--train-runs", args.train_runs)):
+            if value is not None:  # else ignored
+                return _err(f"{option}: only when a learner is trained here; --paper-policy, --physical-policy "
+                            f"and --robust-policy give every learner's policy", 2)
     args.train_runs = SWEEP_DEFAULTS["train_runs"] if args.train_runs is None else args.train_runs
     args.seeds = SWEEP_DEFAULTS["seeds"] if args.seeds is None else args.seeds
     args.seconds = SWEEP_DEFAULTS["seconds"] if args.seconds is None else args.seconds

@@ -212,6 +212,21 @@ def test_report_run_refuses_a_metrics_file_it_cannot_use(change, words, model, t
     assert not (tmp_path / "rep").exists()
 
 
+def test_report_run_refuses_a_model_of_another_training(model, tmp_path, capsys):
+    import shutil
+
+    other = tmp_path / "other"
+    assert main([*TRAIN, "--preset", "ico-physical", "--out", str(other)]) == 0
+    run = tmp_path / "run"
+    shutil.copytree(model, run)
+    shutil.copy(other / "models" / "run-000.npz", run / "models" / "run-000.npz")
+    capsys.readouterr()
+    assert main(["report", "--run", str(run), "--out", str(tmp_path / "rep")]) == 2  # was drawn as this one's
+    line = one_line(capsys)
+    assert line.startswith("acrolearn: error: --run: ") and "was learned with elbow_cells = 12" in line, line
+    assert not (tmp_path / "rep").exists()
+
+
 def _limit_file_size():
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     resource.setrlimit(resource.RLIMIT_FSIZE, (50 * 1024, 50 * 1024))

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from acrolearn.analysis.curves import final_lc30
-from acrolearn.config.schema import Config
+from acrolearn.config.schema import Config, ConfigError
 from acrolearn.learning.kernel import REC_FIELDS
 
 __all__ = ["ReportInputError", "ConfigData", "db_config_data", "run_dir_data", "experiment_data",
@@ -204,7 +204,10 @@ def run_dir_data(run_dir: Path) -> ConfigData:
         p = run_dir / "models" / f"run-{run:03d}.npz"
         if not p.is_file():
             return None
-        return load_model(p)[0].v
+        try:  # the folder's own config: a model of another training gave a figure of other states
+            return load_model(p, expect=cfg)[0].v
+        except ConfigError as e:
+            raise ReportInputError(f"--run: {str(e).removeprefix('policy: ')}") from None
 
     return ConfigData(cfg.name, cfg, config_id(cfg), *(mat(c) for c in _METRIC_COLUMNS),
                       runs, lambda run: traj.get(run, {}), vals)

@@ -242,6 +242,15 @@ def test_reproduce_all_checks_every_output_before_any_work(tmp_path, capsys, mon
     assert sorted(p.name for p in (tmp_path / "report-parts").iterdir()) == ["smc"]
 
 
+def test_reproduce_all_checks_its_database_place_before_any_step(tmp_path, capsys):
+    if not os.path.ismount("/proc"):
+        pytest.skip("no /proc")
+    assert main(["reproduce", "all", "--runs", "1", "--db", "/proc/acrolearn-test.duckdb",
+                 "--out", str(tmp_path / "report")]) == 2  # was found by the first step, after its echo line
+    assert _one_line(capsys.readouterr().err).startswith("acrolearn: error: --db: cannot write to /proc")
+    assert list(tmp_path.iterdir()) == []
+
+
 # ----------------------------------------------------------------------------- Ctrl-C at named stages
 def _kbi(*a, **k):
     raise KeyboardInterrupt

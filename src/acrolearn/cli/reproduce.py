@@ -13,6 +13,7 @@ from pathlib import Path
 
 from acrolearn.cli.common import (
     STOPPED,
+    _check_new_db,
     _check_out,
     _err,
     _fault,
@@ -111,6 +112,7 @@ def cmd_reproduce_all(args) -> int:
 
     steps = _all_steps(args)
     try:  # every output place, before hours of work
+        _check_new_db(args.db)
         for _, ns in steps:
             if getattr(ns, "out", None) is not None:
                 _check_out(ns.out, overwrite=args.overwrite, protect=[args.db])

@@ -242,13 +242,18 @@ def test_reproduce_all_checks_every_output_before_any_work(tmp_path, capsys, mon
     assert sorted(p.name for p in (tmp_path / "report-parts").iterdir()) == ["smc"]
 
 
-def test_reproduce_all_checks_its_database_place_before_any_step(tmp_path, capsys):
-    if not os.path.ismount("/proc"):
+@pytest.mark.parametrize("db, says", [("/proc/acrolearn-test.duckdb", "--db: cannot write to /proc"),
+                                      ("TEXT", "is not a DuckDB database")])
+def test_reproduce_all_checks_its_database_before_any_step(db, says, tmp_path, capsys):
+    if db.startswith("/proc") and not os.path.ismount("/proc"):
         pytest.skip("no /proc")
-    assert main(["reproduce", "all", "--runs", "1", "--db", "/proc/acrolearn-test.duckdb",
+    if db == "TEXT":
+        db = str(tmp_path / "notes.duckdb")
+        Path(db).write_text("mine\n")
+    assert main(["reproduce", "all", "--runs", "1", "--db", db,
                  "--out", str(tmp_path / "report")]) == 2  # was found by the first step, after its echo line
-    assert _one_line(capsys.readouterr().err).startswith("acrolearn: error: --db: cannot write to /proc")
-    assert list(tmp_path.iterdir()) == []
+    assert says in _one_line(capsys.readouterr().err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ([] if db.startswith("/proc") else ["notes.duckdb"])
 
 
 # ----------------------------------------------------------------------------- Ctrl-C at named stages

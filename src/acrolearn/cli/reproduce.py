@@ -109,15 +109,18 @@ def cmd_reproduce_all(args) -> int:
     own earlier outputs.
     """
     from acrolearn.outputs import OutputError
+    from acrolearn.store import StoreInputError, StoreRuntimeError
 
     steps = _all_steps(args)
     try:  # every output place, before hours of work
         _check_new_db(args.db)
+        if Path(args.db).exists():  # not DuckDB's, not acrolearn's, a newer schema: before the first step
+            _open_read(args.db).close()
         for _, ns in steps:
             if getattr(ns, "out", None) is not None:
                 _check_out(ns.out, overwrite=args.overwrite, protect=[args.db])
-    except OutputError as e:
-        return _err(str(e), 2)
+    except (OutputError, StoreInputError, StoreRuntimeError) as e:
+        return _err(str(e), 1 if isinstance(e, StoreRuntimeError) else 2)
     for argv, ns in steps:
         print("acrolearn " + " ".join(argv), file=sys.stderr)
         code = ns.func(ns)

@@ -105,8 +105,13 @@ def test_report_of_an_actuator_the_database_does_not_hold_says_which_it_holds(tm
     (["robustness", "--paper-policy", "", "--seeds", "1"], "--paper-policy: must be a file or folder name"),
     (["rig", "run", "--policy", "", "--out", "OUT"], "--policy: must be a file name (MODEL.npz), got an empty"),
     (["export", "", "--c", "OUT"], "MODEL: must be the name of an acrolearn model file"),
+    # these said ". is the working directory" or ". is not an acrolearn training folder"
+    (["rig", "learn", "--episodes", "1", "--out", ""], "--out: must be a folder name, got an empty string"),
+    (["rig", "excite", "--out", ""], "--out: must be a folder name, got an empty string"),
+    (["reproduce", "experiment", "--only", "ICO_exp", "--out", ""], "--out: must be a folder name, got an empty"),
+    (["report", "--run", "", "--out", "OUT"], "--run: must be a folder name"),
 ], ids=["train-db", "status-db", "rig-config", "identify-log", "evaluate-policy", "robustness-policy", "rig-run",
-        "export"])
+        "export", "rig-learn-out", "rig-excite-out", "experiment-out", "report-run"])
 def test_an_empty_file_name_is_refused_as_such(argv, says, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main([str(tmp_path / "o") if a == "OUT" else a for a in argv]) == 2

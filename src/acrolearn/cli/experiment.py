@@ -112,6 +112,8 @@ def cmd_reproduce_experiment(args) -> int:
 
         base = load_settings(args.config)
         the_plan = plan(study, names, runs, args.episodes, args.seed, base, over)
+        if args.out == "":  # Path("") is the working directory: as `train --out ""`
+            raise OutputError("--out: must be a folder name, got an empty string")
         out = Path(args.out)
         stage = _check_stage(out, args.overwrite, args.db, study)
         from acrolearn.cli.decide import apart_folder, check_results

@@ -12,6 +12,8 @@ def cmd_report(args) -> int:
 
     if (args.db is None) == (args.run is None):
         return _err("report: give exactly one of --db FILE or --run DIR", 2)
+    if args.run == "":  # Path("") is the working directory
+        return _err("--run: must be a folder name (an `acrolearn train --out` folder), got an empty string", 2)
     if args.actuator is not None and args.run is not None:  # a training folder has one actuator, its own
         return _err("--actuator: only with --db (a --run folder is reported under its own actuator)", 2)
     try:

@@ -119,6 +119,8 @@ def _guard(fn):
             return f"{line}; {note()}" if note else line
 
         try:
+            if getattr(args, "out", None) == "":  # Path("") is the working directory: as `train --out ""`
+                raise OutputError("--out: must be a folder name, got an empty string")
             with _sigterm_raises():
                 return fn(args)
         except (ConfigError, OutputError) as e:

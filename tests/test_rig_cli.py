@@ -50,6 +50,9 @@ def test_check_reports_what_to_fix(capsys, tmp_path):
     (["rig", "check", "--device", "arduino"], "argument --device: invalid choice"),
     (["rig", "check", "--config", "/nonexistent/rig.toml"], "--config: cannot read"),
     (["rig", "check", "--device", "pi", "--realtime"], "--realtime: only for --device twin"),
+    # a [learn.set] item is named as given (the lines said "nope: unknown setting", "run.episodes: ...")
+    (["rig", "check", "--set", "learn.set.nope=1"], "error: learn.set.nope: unknown setting; use section.field"),
+    (["rig", "check", "--set", "learn.set.run.episodes=0"], "error: learn.set.run.episodes: must be an integer"),
 ])
 def test_bad_input_one_line_exit_2(argv, msg, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)

@@ -280,7 +280,13 @@ def learn_config(rs: RigSettings, overrides: dict[str, Any] | None = None) -> Co
     """
     s = dict(rs.learn.set)
     s.update(overrides or {})
-    base = load_preset(rs.learn.preset, s)
+    try:
+        base = load_preset(rs.learn.preset, s)
+    except ConfigError as e:  # a [learn.set] item's line names it as given (learn.set.run.episodes)
+        key = str(e).split(":", 1)[0]
+        if key in rs.learn.set and key not in (overrides or {}):
+            raise ConfigError(f"learn.set.{e}") from None
+        raise
     derived = {"actuator.u_min_deg": rs.servo.u_min_deg, "actuator.u_max_deg": rs.servo.u_max_deg,
                "actuator.u_start_deg": rs.servo.neutral_deg, "actuator.accel_limit": rs.servo.accel_limit}
     if "actuator.angle_step_deg" not in s:

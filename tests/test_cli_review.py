@@ -39,9 +39,118 @@ def test_a_bad_set_value_is_refused_even_where_an_option_sets_the_same_field(tmp
     assert "task.target" in one_line(capsys)
 
 
-def test_an_empty_levels_list_is_refused(capsys):
-    assert main(["tune", "--controller", "smc", "--levels", ""]) == 2
-    assert one_line(capsys).startswith("acrolearn: error: --levels:")
+@pytest.mark.parametrize("item", ["task.target=0.8", "task.target_unit=abs"])
+def test_simulate_refuses_a_target_set_that_h_target_would_replace(item, tmp_path, capsys):
+    assert main(["simulate", "--controller", "pumping", "--seconds", "1", "--set", item,
+                 "--out", str(tmp_path / "o")]) == 2  # was run at --h-target's default 1.3, the --set unseen
+    line = one_line(capsys)
+    assert line.startswith(f"acrolearn: error: --set {item.split('=')[0]}:") and "--h-target" in line
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("argv, says", [
+    # --policy was not read at all (a text file passed), the classical controller ran
+    (lambda tmp, pol: ["simulate", "--controller", "pumping", "--seconds", "1", "--policy", pol],
+     "--policy: only with --controller learned"),
+    (lambda tmp, pol: ["simulate", "--controller", "smc", "--seconds", "1", "--policy", pol],
+     "--policy: only with --controller learned"),
+    # the report of a paper-actuator folder was written as asked for "physical"
+    (lambda tmp, pol: ["report", "--run", str(Path(pol).parents[1]), "--actuator", "physical"],
+     "--actuator: only with --db"),
+])
+def test_an_option_the_command_would_ignore_is_refused(argv, says, model, tmp_path, capsys):
+    pol = str(model / "models" / "run-000.npz")
+    assert main([*argv(tmp_path, pol), "--out", str(tmp_path / "o")]) == 2
+    assert says in one_line(capsys)
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("option", [["--train-episodes", "5"], ["--train-runs", "3"]])
+def test_robustness_refuses_training_options_when_every_policy_is_given(option, tmp_path, capsys):
+    policies = ["--paper-policy", "a.npz", "--physical-policy", "b.npz", "--robust-policy", "c.npz"]
+    assert main(["robustness", *policies, *option, "--out", str(tmp_path / "o")]) == 2  # was ignored
+    assert f"{option[0]}: only when a learner is trained here" in one_line(capsys)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("group, says", [
+    ("study", "study: choose list, run, status or export"),
+    ("reproduce", "reproduce: choose simulation, smc, all, rotation or experiment"),
+    ("compare", "compare: choose smc"),
+    ("rig", "rig: choose check, calibrate, learn, run, excite or identify"),
+])
+def test_a_command_group_without_its_command_is_one_line(group, says, capsys):
+    assert main([group]) == 2  # was the top-level help on stdout, nothing on stderr
+    assert one_line(capsys) == f"acrolearn: error: {says}"
+
+
+def test_report_of_an_actuator_the_database_does_not_hold_says_which_it_holds(tmp_path, capsys):
+    import gzip
+
+    db = tmp_path / "v1.duckdb"  # the general study of the paper actuator (1 run)
+    db.write_bytes(gzip.decompress((Path(__file__).parent / "data" / "store-v1-general.duckdb.gz").read_bytes()))
+    assert main(["report", "--db", str(db), "--actuator", "physical", "--out", str(tmp_path / "rep")]) == 2
+    line = one_line(capsys)  # was "holds no study or training yet"
+    assert line.startswith("acrolearn: error: --actuator: ") and "holds no study of the physical actuator" in line
+    assert "give --actuator paper" in line and not (tmp_path / "rep").exists()
+
+
+@pytest.mark.parametrize("argv, says", [
+    # Path("") is the working directory: the lines said ". is a directory", "cannot read .", ...
+    (TRAIN + ["--db", ""], "--db: must be a file name, got an empty string"),
+    (["study", "status", "mass", "--db", ""], "--db: must be a file name, got an empty string"),
+    (["rig", "check", "--config", ""], "--config: must be a file name, got an empty string"),
+    (["rig", "identify", "--log", "", "--out", "OUT"], "--log: must be a file name, got an empty string"),
+    (["evaluate", "--policy", ""], "policy: must be a file name (MODEL.npz), got an empty string"),
+    (["robustness", "--paper-policy", "", "--seeds", "1"], "--paper-policy: must be a file or folder name"),
+    (["rig", "run", "--policy", "", "--out", "OUT"], "--policy: must be a file name (MODEL.npz), got an empty"),
+    (["export", "", "--c", "OUT"], "MODEL: must be the name of an acrolearn model file"),
+    # these said ". is the working directory" or ". is not an acrolearn training folder"
+    (["rig", "learn", "--episodes", "1", "--out", ""], "--out: must be a folder name, got an empty string"),
+    (["rig", "excite", "--out", ""], "--out: must be a folder name, got an empty string"),
+    (["reproduce", "experiment", "--only", "ICO_exp", "--out", ""], "--out: must be a folder name, got an empty"),
+    (["report", "--run", "", "--out", "OUT"], "--run: must be a folder name"),
+], ids=["train-db", "status-db", "rig-config", "identify-log", "evaluate-policy", "robustness-policy", "rig-run",
+        "export", "rig-learn-out", "rig-excite-out", "experiment-out", "report-run"])
+def test_an_empty_file_name_is_refused_as_such(argv, says, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main([str(tmp_path / "o") if a == "OUT" else a for a in argv]) == 2
+    assert says in one_line(capsys)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("argv", [["study", "list", "--json"], ["presets", "--json"], ["study", "list"]])
+def test_a_reader_of_stdout_that_went_away_is_no_traceback(argv):
+    r, w = os.pipe()
+    os.close(r)  # `acrolearn ... | head -c 10`, head gone before the output
+    try:
+        p = subprocess.run([sys.executable, "-m", "acrolearn", *argv], stdout=w, stderr=subprocess.PIPE, text=True,
+                           env={**os.environ, "PYTHONPATH": SRC}, timeout=120)
+    finally:
+        os.close(w)
+    assert p.returncode == 1 and p.stderr == "", p.stderr  # was BrokenPipeError's traceback
+
+
+@pytest.mark.parametrize("argv", [["study", "list", "--json"], ["presets"]])
+def test_stdout_on_a_full_disk_is_one_line(argv):
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full")
+    with open("/dev/full", "w") as full:
+        p = subprocess.run([sys.executable, "-m", "acrolearn", *argv], stdout=full, stderr=subprocess.PIPE, text=True,
+                           env={**os.environ, "PYTHONPATH": SRC}, timeout=120)
+    assert p.returncode == 1, p.stderr  # was OSError's traceback
+    assert p.stderr == "acrolearn: error: writing the output failed: No space left on device\n", p.stderr
+
+
+@pytest.mark.parametrize("levels, words", [
+    ("", "a comma-separated list"),
+    ("1,1", "1.0 is given twice"),  # was simulated twice and weighed twice in the score
+    ("0.75,1.0,0.750", "0.75 is given twice"),
+])
+def test_an_empty_levels_list_or_a_level_given_twice_is_refused(levels, words, capsys):
+    assert main(["tune", "--controller", "smc", "--levels", levels]) == 2
+    line = one_line(capsys)
+    assert line.startswith("acrolearn: error: --levels:") and words in line
 
 
 def test_the_scored_window_must_lie_inside_the_run(model, capsys):
@@ -72,6 +181,54 @@ def test_report_run_refuses_a_truncated_trajectory_file(model, tmp_path, capsys)
     assert main(["report", "--run", str(run), "--out", str(tmp_path / "rep")]) == 2
     line = one_line(capsys)
     assert line.startswith("acrolearn: error: --run: cannot read") and "trajectories.parquet" in line
+    assert not (tmp_path / "rep").exists()
+
+
+def _metrics_without_rows(t):
+    return t.slice(0, 0)
+
+
+def _metrics_with_episode(value):
+    def change(t):
+        import pyarrow as pa
+
+        return t.set_column(t.schema.get_field_index("episode"), "episode", pa.array([value] * t.num_rows, pa.int64()))
+    return change
+
+
+@pytest.mark.parametrize("change, words", [
+    (lambda t: t.drop_columns(["mean_reward"]), "lacks the columns ['mean_reward']"),
+    (_metrics_without_rows, "has no rows"),
+    (_metrics_with_episode(0), "every episode one of 1..1"),
+    (_metrics_with_episode(10**12), "every episode one of 1..1"),  # was an allocation of 7 TiB
+])
+def test_report_run_refuses_a_metrics_file_it_cannot_use(change, words, model, tmp_path, capsys):
+    import shutil
+
+    import pyarrow.parquet as pq
+
+    run = tmp_path / "run"
+    shutil.copytree(model, run)
+    mp = run / "metrics.parquet"
+    pq.write_table(change(pq.read_table(mp)), mp)
+    assert main(["report", "--run", str(run), "--out", str(tmp_path / "rep")]) == 2
+    line = one_line(capsys)
+    assert line.startswith("acrolearn: error: --run: cannot read") and "metrics.parquet" in line and words in line
+    assert not (tmp_path / "rep").exists()
+
+
+def test_report_run_refuses_a_model_of_another_training(model, tmp_path, capsys):
+    import shutil
+
+    other = tmp_path / "other"
+    assert main([*TRAIN, "--preset", "ico-physical", "--out", str(other)]) == 0
+    run = tmp_path / "run"
+    shutil.copytree(model, run)
+    shutil.copy(other / "models" / "run-000.npz", run / "models" / "run-000.npz")
+    capsys.readouterr()
+    assert main(["report", "--run", str(run), "--out", str(tmp_path / "rep")]) == 2  # was drawn as this one's
+    line = one_line(capsys)
+    assert line.startswith("acrolearn: error: --run: ") and "was learned with elbow_cells = 12" in line, line
     assert not (tmp_path / "rep").exists()
 
 
@@ -148,6 +305,28 @@ def test_reproduce_rotation_refuses_a_results_place_before_training(where, says,
     monkeypatch.chdir(tmp_path)
     assert main([*ROTATION, *where(tmp_path)]) == 2
     assert says in one_line(capsys)
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("item, option", [("actuator.model=physical", "--actuator"), ("run.runs=3", "--runs")])
+def test_reproduce_rotation_refuses_a_set_of_what_its_options_label(item, option, no_rotation_training, tmp_path,
+                                                                     capsys):
+    # the --set won: physical runs were labelled paper (summary, rotation-paper/), "1 of 1 runs" of 3
+    assert main([*ROTATION, "--set", item, "--out", str(tmp_path / "o")]) == 2
+    line = one_line(capsys)
+    assert line.startswith(f"acrolearn: error: --set {item.split('=')[0]}:") and f"give {option} instead" in line
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("command", [["study", "run", "mass"], ["reproduce", "simulation"]])
+@pytest.mark.parametrize("item, option", [("actuator.model=physical", "--actuator"), ("run.runs=3", "--runs")])
+def test_a_study_refuses_a_set_of_what_its_options_register(command, item, option, tmp_path, capsys):
+    # the --set won: physical runs were registered (and reported) as the paper actuator's study
+    db = tmp_path / "r.duckdb"
+    assert main([*command, "--db", str(db), "--set", item, "--out", str(tmp_path / "o"), "--quiet"]
+                if command[0] == "reproduce" else [*command, "--db", str(db), "--set", item, "--quiet"]) == 2
+    line = one_line(capsys)
+    assert line.startswith(f"acrolearn: error: --set {item.split('=')[0]}:") and f"give {option} instead" in line
     assert sorted(p.name for p in tmp_path.iterdir()) == []
 
 

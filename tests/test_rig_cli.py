@@ -50,12 +50,27 @@ def test_check_reports_what_to_fix(capsys, tmp_path):
     (["rig", "check", "--device", "arduino"], "argument --device: invalid choice"),
     (["rig", "check", "--config", "/nonexistent/rig.toml"], "--config: cannot read"),
     (["rig", "check", "--device", "pi", "--realtime"], "--realtime: only for --device twin"),
+    # a [learn.set] item is named as given (the lines said "nope: unknown setting", "run.episodes: ...")
+    (["rig", "check", "--set", "learn.set.nope=1"], "error: learn.set.nope: unknown setting; use section.field"),
+    (["rig", "check", "--set", "learn.set.run.episodes=0"], "error: learn.set.run.episodes: must be an integer"),
 ])
 def test_bad_input_one_line_exit_2(argv, msg, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     code, out, err = run(argv, capsys)
     assert code == 2 and msg in err and err.count("\n") == 1
     assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize("content, msg", [
+    (b"\xff\xfe[imu]\n", "is not valid TOML (not UTF-8 text)"),
+    (b"x = [\n", "is not valid TOML"),
+    (None, "cannot read"),  # a directory
+])
+def test_unusable_config_file_one_line_exit_2(content, msg, capsys, tmp_path):
+    cfg = tmp_path / "rig.toml"
+    cfg.mkdir() if content is None else cfg.write_bytes(content)
+    code, out, err = run(["rig", "calibrate", "--config", str(cfg)], capsys)
+    assert code == 2 and "--config: " in err and str(cfg) in err and msg in err and err.count("\n") == 1, err
 
 
 def test_pi_device_not_answering_exit_1(capsys):

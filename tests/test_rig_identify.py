@@ -132,6 +132,12 @@ def _still(lines):
     return "".join(json.dumps(r) + "\n" for r in recs)
 
 
+def _gzipped(lines):
+    import gzip
+
+    return gzip.compress("".join(lines).encode())
+
+
 def _no_raw(lines):
     return "".join(ln for ln in lines if '"type":"imu"' not in ln)
 
@@ -151,17 +157,20 @@ def _nonfinite(kind, key, value):
 @pytest.mark.parametrize("make, says", [(_empty, "is empty"), (_cut, "truncated mid-line"),
                                         (_other_rig, "another rig configuration (imu.radius"),
                                         (_still, "no excitation"), (_no_raw, "no raw IMU samples"),
+                                        # was "its last line is cut short (truncated mid-line)"
+                                        (_gzipped, "the log is gzip-compressed; give it decompressed"),
                                         # NaN gyro samples made the fit's start NaN: a traceback from scipy
                                         (_nonfinite("imu", "g", [math.nan] * 3), "not a finite number"),
                                         (_nonfinite("imu", "t", math.inf), "not a finite number"),
                                         (_nonfinite("servo", "u_deg", math.nan), "not a finite number"),
                                         (_nonfinite("bias", "bias_dps", -math.inf), "not a finite number")],
-                         ids=["empty", "truncated", "other-rig", "no-excitation", "no-raw", "nan-gyro", "inf-time",
-                              "nan-servo", "inf-bias"])
+                         ids=["empty", "truncated", "other-rig", "no-excitation", "no-raw", "gzip", "nan-gyro",
+                              "inf-time", "nan-servo", "inf-bias"])
 def test_a_bad_log_is_refused_in_one_line_with_nothing_written(drawn, tmp_path, capsys, make, says):
     log, _ = drawn
     bad = tmp_path / "bad.jsonl"
-    bad.write_text(make(Path(log).read_text().splitlines(keepends=True)))
+    text = make(Path(log).read_text().splitlines(keepends=True))
+    bad.write_bytes(text if isinstance(text, bytes) else text.encode())
     assert says in _bad(tmp_path, bad, capsys)
 
 
@@ -170,6 +179,25 @@ def test_bad_options_are_refused_in_one_line_with_nothing_written(drawn, tmp_pat
     assert "another rig configuration (servo.neutral_deg" in _bad(tmp_path, log, capsys, "--set",
                                                                     "servo.neutral_deg=170")
     assert "--window" in _bad(tmp_path, log, capsys, "--window", "0")
+
+
+def _first_seconds(log, tmp_path, seconds):
+    recs = [json.loads(ln) for ln in Path(log).read_text().splitlines()]
+    short = tmp_path / "short.jsonl"
+    short.write_text("".join(json.dumps(r) + "\n" for r in recs if r.get("t", 0.0) < seconds))
+    return short
+
+
+@pytest.mark.parametrize("extra, says", [
+    # one jackknife block: every standard error 0, every parameter "determined"
+    (lambda log, tmp: ["--window", "20"], "--window: the logs give 1 shooting windows of 20 s; a fit needs at least 3"),
+    # its samples weighed twice: the standard errors shrank, undetermined parameters were taken as fitted
+    (lambda log, tmp: ["--log", str(tmp / "." / log.name)], "is given twice; give each value once"),
+], ids=["window-longer-than-the-log", "log-given-twice"])
+def test_a_fit_without_standard_errors_is_refused(drawn, tmp_path, capsys, extra, says):
+    log, _ = drawn
+    short = _first_seconds(log, tmp_path, 25.0)
+    assert says in _bad(tmp_path, short, capsys, *extra(short, tmp_path))
 
 
 def test_rig_learn_raw_imu_logs_every_sample_and_servo_write(tmp_path, capsys):

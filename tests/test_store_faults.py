@@ -67,6 +67,13 @@ def _corrupt(kind, real_db, p):
         con.execute("CREATE TABLE meta (key VARCHAR, value VARCHAR)")
         con.execute("INSERT INTO meta VALUES ('format', 'someone-else')")
         con.close()
+    elif kind == "sqlite":  # DuckDB would load (or download) its SQLite extension for it
+        import sqlite3
+
+        con = sqlite3.connect(p)
+        con.execute("CREATE TABLE runs (id INTEGER)")
+        con.commit()
+        con.close()
     elif kind == "newer-schema":
         p.write_bytes(real_db.read_bytes())
         con = duckdb.connect(str(p))
@@ -76,7 +83,7 @@ def _corrupt(kind, real_db, p):
         raise ValueError(kind)
 
 
-KINDS = ["random", "empty", "truncated", "text", "foreign", "other-format", "newer-schema"]
+KINDS = ["random", "empty", "truncated", "text", "sqlite", "foreign", "other-format", "newer-schema"]
 COMMANDS = {
     "status": lambda p, tmp: ["study", "status", "mass", "--db", p],
     "export": lambda p, tmp: ["study", "export", "mass", "--db", p, "--parquet", tmp / "pq"],
@@ -184,6 +191,18 @@ def test_locked_database_exit_1_one_line(command, locked_db, tmp_path, capsys):
     rc, err = run_cli(capsys, *COMMANDS[command](locked_db, tmp_path))
     assert rc == 1, err
     assert one_line(err) and "locked by another process" in err and str(locked_db) in err, err
+
+
+@pytest.mark.parametrize("where", ["x.duckdb", "sub/x.duckdb"])
+@pytest.mark.parametrize("command", ["train", "study-run"])
+def test_new_db_where_nothing_can_be_written_exit_2_before_any_work(command, where, tmp_path, capsys):
+    """/proc (a file system that takes no new files; a permission test alone passes for root) is
+    refused like an --out there (it was exit 1, an I/O error of DuckDB's)."""
+    if not os.path.ismount("/proc"):
+        pytest.skip("no /proc")
+    rc, err = run_cli(capsys, *COMMANDS[command](f"/proc/acrolearn-test/{where}", tmp_path))
+    assert rc == 2, err
+    assert one_line(err) and "--db: cannot write to /proc" in err, err
 
 
 # ----------------------------------------------------------------------------- a new database that fails

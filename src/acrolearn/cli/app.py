@@ -3,10 +3,11 @@
 
 Exit codes: 0 success; 2 bad input (config, argument, file), with one line naming the
 field and what is allowed, and nothing written; 1 a failure at run time (disk full, a
-file-size limit, a locked database), with one line; 130 Ctrl-C and 143 SIGTERM, with one
-line that says what was saved.  Every output folder goes through
-:func:`acrolearn.outputs.staged_output`: checked before any work, written to a staging
-folder, moved into place when complete; a folder acrolearn did not write is never replaced.
+file-size limit, a locked database), with one line (none when the reader of stdout went away:
+``| head``); 130 Ctrl-C and 143 SIGTERM, with one line that says what was saved.  Every output
+folder goes through :func:`acrolearn.outputs.staged_output`: checked before any work, written to
+a staging folder, moved into place when complete; a folder acrolearn did not write is never
+replaced.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import signal
 import sys
 
 from acrolearn.cli import compare, control, export, presets, report, reproduce, rig, study, train
-from acrolearn.cli.common import Terminated, UsageError, _err, _Parser
+from acrolearn.cli.common import Terminated, UsageError, _err, _Parser, exit_code
 
 #: the command groups, in the order of ``acrolearn --help``
 GROUPS = (presets, train, study, control, compare, rig, report, reproduce, export)
@@ -32,6 +33,15 @@ def make_parser() -> argparse.ArgumentParser:
     for group in GROUPS:
         group.add_parser(sub)
     return p
+
+
+def _choose(parser: argparse.ArgumentParser, cmd: str) -> str | None:
+    """``study: choose list, run, status or export``: what the group ``cmd`` takes (None: not a group)."""
+    group = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[cmd]
+    names = [n for a in group._actions if isinstance(a, argparse._SubParsersAction) for n in a.choices]
+    if not names:
+        return None
+    return f"{cmd}: choose {names[0]}" if len(names) == 1 else f"{cmd}: choose {', '.join(names[:-1])} or {names[-1]}"
 
 
 def _on_sigterm(signum, frame):
@@ -83,6 +93,8 @@ def main(argv=None) -> int:
             print(f"acrolearn: error: {e}", file=sys.stderr)
             return 2
         if not getattr(args, "func", None):
+            if args.cmd is not None and (choose := _choose(parser, args.cmd)):  # a group without its command
+                return _err(choose, 2)
             parser.print_help()
             return 2
         from acrolearn._extras import check_command  # an extra the command needs is missing: one line, exit 2
@@ -94,6 +106,17 @@ def main(argv=None) -> int:
         return _err("interrupted", 130)
     except Terminated:
         return _err("terminated", 143)
+    except SystemError as e:  # Ctrl-C or SIGTERM inside numba's dispatcher, where no command caught it
+        if (code := exit_code(e)) in (130, 143):
+            return _err("interrupted" if code == 130 else "terminated", code)
+        raise
+    except BrokenPipeError:  # the reader of stdout went away (`acrolearn study list --json | head -c 100`)
+        _stdout_to_devnull()  # nor a traceback from the flush at exit; the reader has what it wanted
+        return 1
+    except OSError as e:  # printing the result failed (stdout on a full disk); a command's own writes say so
+        _stdout_to_devnull()
+        return _err(f"{e.filename}: {e.strerror}" if e.filename else f"writing the output failed: {e.strerror or e}",
+                    1)
     except Exception as e:  # a database fault found mid-command (a corrupt block read late): one line
         store = sys.modules.get("acrolearn.store")
         if store is not None and isinstance(e, (store.StoreInputError, store.StoreRuntimeError)):
@@ -103,6 +126,15 @@ def main(argv=None) -> int:
         if old is not None:
             signal.signal(signal.SIGTERM, old)
             sys.unraisablehook = old_hook
+
+
+def _stdout_to_devnull():
+    try:
+        fd = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(fd, sys.stdout.fileno())
+        os.close(fd)
+    except (OSError, ValueError):
+        pass
 
 
 def entry() -> None:

@@ -68,11 +68,20 @@ def _loaded(names) -> tuple:
     return tuple(getattr(sys.modules[m], n) for m, n in names if m in sys.modules)
 
 
+def _unwrapped(e: BaseException) -> BaseException:
+    """A Ctrl-C or SIGTERM that arrived inside a C extension's callback (numba's dispatcher unpickling a
+    compiled function's globals) comes back as a SystemError caused by it: that interrupt; else ``e``."""
+    if isinstance(e, SystemError) and isinstance(e.__cause__, STOPPED):
+        return e.__cause__
+    return e
+
+
 def exit_code(e: BaseException) -> int | None:
     """The command line's one exception-to-exit-code mapping: 130 for Ctrl-C, 143 for SIGTERM,
     2 for bad input (a config, argument, file or output target that cannot be used: ``ConfigError``,
     ``OutputError``, ``StoreInputError``, ``ReportInputError``), 1 for a run-time fault (a database
     fault, ``StoreRuntimeError``; a failed write, ``OSError``); None for anything else (a bug)."""
+    e = _unwrapped(e)
     if isinstance(e, Terminated):
         return 143
     if isinstance(e, KeyboardInterrupt):
@@ -86,8 +95,9 @@ def exit_code(e: BaseException) -> int | None:
 
 def command_errors() -> tuple:
     """The exceptions :func:`exit_code` maps, for a command's one ``except``:
-    ``except command_errors() as e: return _fail(e, ...)`` (evaluated when an exception arrives)."""
-    return (*STOPPED, *_loaded(BAD_INPUT), *_loaded(FAULTS), OSError)
+    ``except command_errors() as e: return _fail(e, ...)`` (evaluated when an exception arrives); a
+    SystemError too, for an interrupt that numba's dispatcher wrapped (:func:`_unwrapped`)."""
+    return (*STOPPED, *_loaded(BAD_INPUT), *_loaded(FAULTS), OSError, SystemError)
 
 
 def _fail(e: BaseException, stopped: str | None, *, write=None, bad=str, fault=str) -> int:
@@ -95,6 +105,7 @@ def _fail(e: BaseException, stopped: str | None, *, write=None, bad=str, fault=s
     ``terminated; ...``; ``interrupted`` alone where ``stopped`` is None), ``bad(e)`` for bad
     input, ``write(first line of e)`` for a failed write (an OSError; ``fault(e)`` where ``write``
     is not given) and ``fault(e)`` for a database fault.  ``stopped`` says what was saved."""
+    e = _unwrapped(e)
     code = exit_code(e)
     if code in (130, 143):
         return _stopped(e, stopped) if stopped is not None else _err(
@@ -168,6 +179,18 @@ def _once(option: str, values) -> None:
         seen.add(v)
 
 
+def _check_step(dt: float, **seconds) -> None:
+    """ConfigError where a closed-loop run or its scored window (``seconds_opt=value``, e.g.
+    ``last_seconds=...``; None: not given) is shorter than one control step ``dt``: it holds no
+    step, and its score is NaN (or the run a traceback)."""
+    from acrolearn.config.errors import ConfigError
+
+    for name, v in seconds.items():
+        if v is not None and v < dt:
+            raise ConfigError(f"--{name.replace('_', '-')}: must be at least run.dt = {dt:g} s (one control step), "
+                              f"got {v:g}")
+
+
 def _check_out(out, *, overwrite: bool = False, option: str = "--out", protect=()):
     """Check ``out`` before any work (:func:`acrolearn.outputs.check_target`); OutputError if unusable."""
     from acrolearn.outputs import check_target
@@ -183,9 +206,28 @@ def _open_store(db):
     if db is None:
         return None, None
     try:
+        _check_new_db(db)
+    except command_errors() as e:
+        return None, _err(str(e), exit_code(e))
+    try:
         return Store(db), None
     except (StoreInputError, StoreRuntimeError) as e:
         return None, _err(str(e), exit_code(e))
+
+
+def _check_new_db(db):
+    """A new ``--db`` in a place that cannot be written (a read-only folder or file system, /proc) is
+    refused like an ``--out`` there (OutputError, exit 2), before any work."""
+    from pathlib import Path
+
+    from acrolearn.outputs import _check_writable
+
+    p = Path(db)
+    if p.exists() or p.is_symlink():
+        return
+    parent = next((q for q in p.absolute().parents if q.exists()), None)
+    if parent is not None and parent.is_dir():
+        _check_writable(parent, "--db")
 
 
 def _open_read(db):

@@ -8,6 +8,7 @@ import math
 
 from acrolearn.cli.common import (
     _check_out,
+    _check_step,
     _err,
     _fault,
     _once,
@@ -59,6 +60,10 @@ def cmd_simulate(args) -> int:
     from acrolearn.sim.rollout import simulate
 
     try:
+        for k in ("task.target", "task.target_unit"):  # --h-target (default 1.3) would replace them unseen
+            if k in _overrides(args.set):
+                raise ConfigError(f"--set {k}: simulate takes the energy target from --h-target (H_d / alpha, "
+                                  "default 1.3); give --h-target instead")
         ov = {"task.target": args.h_target, "task.target_unit": "alpha"}
         if args.actuator:
             ov["actuator.model"] = args.actuator
@@ -66,9 +71,13 @@ def cmd_simulate(args) -> int:
         _check_target(cfg)
         if args.seconds <= 0:
             raise ConfigError(f"--seconds: must be > 0, got {args.seconds}")
+        _check_step(cfg.run.dt, seconds=args.seconds)
         _check_steps(args.seconds, cfg)
         if args.h0 < 0:
             raise ConfigError(f"--h0: must be >= 0 (in units of alpha), got {args.h0}")
+        if args.policy is not None and args.controller != "learned":
+            raise ConfigError(f"--policy: only with --controller learned (the {args.controller} controller has "
+                              "gains, no policy)")
         if args.controller == "learned":
             if not args.policy:
                 raise ConfigError("--policy: the learned controller needs --policy MODEL.npz")
@@ -141,6 +150,7 @@ def cmd_evaluate(args) -> int:
         if args.set:  # a changed plant; the grid, actions and state encoder must stay the model's
             cfg = cfg.with_overrides(_overrides(args.set))
             pol = TabularPolicy.from_file(args.policy, cfg)
+        _check_step(cfg.run.dt, seconds=args.seconds, last_seconds=last)
         _check_steps(args.seconds, cfg)
     except ConfigError as e:
         return _err(str(e), 2)
@@ -168,6 +178,7 @@ SWEEP_DEFAULTS = {"train_runs": 1, "seeds": 5, "seconds": 600.0, "start_set": "f
 
 
 def cmd_robustness(args) -> int:
+    from acrolearn.config.presets import load_preset
     from acrolearn.experiments.robustness import PERTURBATIONS, default_controllers, figures, run
     from acrolearn.outputs import OutputError
     from acrolearn.provenance import provenance
@@ -181,6 +192,11 @@ def cmd_robustness(args) -> int:
                           ("--learner", getattr(args, "learner", None))):
         if value is not None:  # else the sweep would run, for hours, without what was asked
             return _err(f"{option}: only with --adapt EPISODE (the plant changes while the learners keep learning)", 2)
+    if None not in (args.paper_policy, args.physical_policy, args.robust_policy):  # no learner is trained here
+        for option, value in (("--train-episodes", args.train_episodes), ("--train-runs", args.train_runs)):
+            if value is not None:  # else ignored
+                return _err(f"{option}: only when a learner is trained here; --paper-policy, --physical-policy "
+                            f"and --robust-policy give every learner's policy", 2)
     args.train_runs = SWEEP_DEFAULTS["train_runs"] if args.train_runs is None else args.train_runs
     args.seeds = SWEEP_DEFAULTS["seeds"] if args.seeds is None else args.seeds
     args.seconds = SWEEP_DEFAULTS["seconds"] if args.seconds is None else args.seconds
@@ -195,6 +211,7 @@ def cmd_robustness(args) -> int:
             raise ConfigError("--seeds: must be >= 1; --seconds: must be > 0")
         if args.last_seconds is not None and args.last_seconds > args.seconds:
             raise ConfigError(f"--last-seconds: must be <= --seconds ({args.seconds:g}), got {args.last_seconds:g}")
+        _check_step(load_preset("ico").run.dt, seconds=args.seconds, last_seconds=args.last_seconds)  # the learners' dt
         ov = {}
         if args.train_episodes is not None:
             ov["run.episodes"] = args.train_episodes
@@ -250,6 +267,7 @@ def _levels(text: str) -> tuple[float, ...]:
         raise ConfigError(f"--levels: a comma-separated list of H_d / alpha values in (0, 2); got {text!r}") from None
     if not out or any(not (0.0 < x < 2.0) for x in out):
         raise ConfigError(f"--levels: each H_d / alpha must lie in (0, 2); got {text!r}")
+    _once("--levels", out)  # a level given twice would weigh twice in the score
     return out
 
 

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from acrolearn.cli.common import (
     STOPPED,
+    _check_new_db,
     _check_out,
     _err,
     _fault,
@@ -112,14 +113,18 @@ def cmd_reproduce_all(args) -> int:
     own earlier outputs.
     """
     from acrolearn.outputs import OutputError
+    from acrolearn.store import StoreInputError, StoreRuntimeError
 
     steps = _all_steps(args)
     try:  # every output place, before hours of work
+        _check_new_db(args.db)
+        if Path(args.db).exists():  # not DuckDB's, not acrolearn's, a newer schema: before the first step
+            _open_read(args.db).close()
         for _, ns in steps:
             if getattr(ns, "out", None) is not None:
                 _check_out(ns.out, overwrite=args.overwrite, protect=[args.db])
-    except OutputError as e:
-        return _err(str(e), 2)
+    except (OutputError, StoreInputError, StoreRuntimeError) as e:
+        return _err(str(e), 1 if isinstance(e, StoreRuntimeError) else 2)
     for argv, ns in steps:
         print("acrolearn " + " ".join(argv), file=sys.stderr)
         code = ns.func(ns)
@@ -227,6 +232,9 @@ def cmd_reproduce_rotation(args) -> int:
     provenance()  # read (and cached) now: the outputs record the code that ran, not a later checkout
     try:
         ov = _overrides(args.set)
+        for k, opt in (("actuator.model", "--actuator"), ("run.runs", "--runs")):  # they label the outputs
+            if k in ov:
+                raise ConfigError(f"--set {k}: reproduce rotation takes it from {opt}; give {opt} instead")
         # the configuration run_rotation trains (checked here, recorded in the manifest)
         rcfg = load_preset("rotation", {"run.runs": args.runs, "actuator.model": args.actuator, **ov})
         _check_out(args.out, overwrite=args.overwrite, protect=[args.db])  # before training

@@ -54,6 +54,8 @@ def _runtime_env(args) -> dict | None:
         except OSError as e:
             raise ConfigError(f"--runtime-env: expected a JSON object or a .json file, cannot read {text!r} "
                               f"({e.strerror or type(e).__name__})") from None
+        except UnicodeDecodeError:
+            raise ConfigError(f"--runtime-env: {text!r} is not valid JSON (not UTF-8 text)") from None
     try:
         env = json.loads(text)
     except ValueError as e:
@@ -105,6 +107,10 @@ def run_studies_cli(names, args, title=None) -> tuple[int, dict | None]:
     try:
         overrides = _overrides(args.set)
         runtime_env = _runtime_env(args)
+        if args.address:
+            from acrolearn.experiments.backends.ray import check_address
+
+            check_address(args.address)
         # validate every configuration before touching the database
         from acrolearn.experiments.studies import get_study, study_members
 

@@ -249,12 +249,16 @@ def default_toml_text() -> str:
 def load_settings(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> RigSettings:
     """The defaults, a user TOML file over them (missing keys keep the defaults), then overrides."""
     d = tomllib.loads(default_toml_text())
+    if path is not None and str(path) == "":  # Path("") is the working directory
+        raise ConfigError("--config: must be a file name, got an empty string")
     if path is not None:
         p = Path(path)
         try:
             text = p.read_text()
         except OSError as e:
             raise ConfigError(f"--config: cannot read {p} ({e.strerror or e})") from None
+        except UnicodeDecodeError:
+            raise ConfigError(f"--config: {p} is not valid TOML (not UTF-8 text)") from None
         try:
             user = tomllib.loads(text)
         except tomllib.TOMLDecodeError as e:
@@ -276,7 +280,13 @@ def learn_config(rs: RigSettings, overrides: dict[str, Any] | None = None) -> Co
     """
     s = dict(rs.learn.set)
     s.update(overrides or {})
-    base = load_preset(rs.learn.preset, s)
+    try:
+        base = load_preset(rs.learn.preset, s)
+    except ConfigError as e:  # a [learn.set] item's line names it as given (learn.set.run.episodes)
+        key = str(e).split(":", 1)[0]
+        if key in rs.learn.set and key not in (overrides or {}):
+            raise ConfigError(f"learn.set.{e}") from None
+        raise
     derived = {"actuator.u_min_deg": rs.servo.u_min_deg, "actuator.u_max_deg": rs.servo.u_max_deg,
                "actuator.u_start_deg": rs.servo.neutral_deg, "actuator.accel_limit": rs.servo.accel_limit}
     if "actuator.angle_step_deg" not in s:

@@ -77,6 +77,8 @@ def _finite(cur: dict, kind: str) -> bool:
 
 def read_log(path, rs, cfg) -> list[Session]:
     """The sessions of one log, checked against the rig settings ``rs`` and config ``cfg``."""
+    if str(path) == "":  # Path("") is the working directory
+        raise ConfigError("--log: must be a file name, got an empty string")
     p = Path(path)
     try:
         data = p.read_bytes()
@@ -84,6 +86,8 @@ def read_log(path, rs, cfg) -> list[Session]:
         raise ConfigError(f"--log: cannot read {p} ({e.strerror or e})") from None
     if not data.strip():
         _fail(p, "the log is empty; record one with `acrolearn rig excite` (or `rig learn --raw-imu`)")
+    if data.startswith(b"\x1f\x8b"):  # not "cut short": the compressed logs of `reproduce experiment`
+        _fail(p, "the log is gzip-compressed; give it decompressed (gunzip -k FILE)")
     if not data.endswith(b"\n"):
         _fail(p, "its last line is cut short (truncated mid-line); a log the runtime closed ends in a newline")
     want = _fingerprint(rs.to_dict(), cfg.to_dict())

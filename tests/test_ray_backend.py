@@ -80,6 +80,44 @@ def test_bad_address_is_refused_before_the_database(address, tmp_path, capsys):
     assert not db.exists()  # was a traceback after the study was registered in a new database
 
 
+def _closed_port() -> tuple:
+    import socket
+
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))  # bound, not listening: a connection is refused while it stays open
+    return s, f"127.0.0.1:{s.getsockname()[1]}"
+
+
+def test_a_cluster_that_does_not_answer_leaves_no_new_database(tmp_path, capsys):
+    from acrolearn.cli import main
+
+    db = tmp_path / "r.duckdb"
+    s, address = _closed_port()
+    with s:
+        assert main(["study", "run", "mass", "--db", str(db), "--backend", "ray", "--address", address, "--quiet",
+                     *TINY]) == 1
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "does not answer" in lines[0] and lines[0].endswith("; nothing written"), lines
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # was a new database with the study and no runs
+
+
+def test_a_cluster_that_does_not_answer_keeps_an_existing_database(tmp_path, capsys):
+    from acrolearn.cli import main
+    from acrolearn.config.presets import load_preset
+    from acrolearn.store import Store
+
+    db = tmp_path / "r.duckdb"
+    with Store(db) as store:
+        store.register_config(load_preset("ico"))
+    s, address = _closed_port()
+    with s:
+        assert main(["study", "run", "mass", "--db", str(db), "--backend", "ray", "--address", address, "--quiet",
+                     *TINY]) == 1
+    line = capsys.readouterr().err.strip()
+    assert "does not answer" in line and f"saved in {db}" in line, line
+    assert db.exists()
+
+
 def test_worker_running_other_code_is_refused(monkeypatch):
     """A result whose acrolearn version differs from the runner's stops the study (exit 1 in the CLI)."""
     from acrolearn.experiments.backends import BackendError

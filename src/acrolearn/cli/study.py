@@ -125,6 +125,7 @@ def run_studies_cli(names, args, title=None) -> tuple[int, dict | None]:
     if code is not None:
         return code, None
     t0 = time.perf_counter()
+    discarded = False
     try:
         with store:
             try:
@@ -132,19 +133,39 @@ def run_studies_cli(names, args, title=None) -> tuple[int, dict | None]:
             except ConfigError as e:
                 return _err(str(e), 2), None
             missing = pl.runs_total - pl.runs_done
-            if args.quiet or not missing:
-                stats = execute(store, pl, backend=args.backend, workers=workers, address=args.address,
-                                runtime_env=runtime_env)
-            else:
-                stats = _execute_with_progress(store, pl, args, workers, title or ", ".join(names), runtime_env)
+            try:
+                if args.quiet or not missing:
+                    stats = execute(store, pl, backend=args.backend, workers=workers, address=args.address,
+                                    runtime_env=runtime_env)
+                else:
+                    stats = _execute_with_progress(store, pl, args, workers, title or ", ".join(names), runtime_env)
+            except BaseException:
+                discarded = _discard_if_no_run(store, pl)
+                raise
             summary = _study_summary(store, names, args.actuator, pl, stats, time.perf_counter() - t0, workers)
     except STOPPED as e:
-        return _stopped(e, f"every finished run is saved in {args.db}; run the same command to finish"), None
+        return _stopped(e, "nothing written" if discarded else
+                        f"every finished run is saved in {args.db}; run the same command to finish"), None
     except StoreRuntimeError as e:
-        return _err(f"{e}; every run finished before is saved; run the same command to finish", 1), None
+        return _err(f"{e}; nothing written" if discarded else
+                    f"{e}; every run finished before is saved; run the same command to finish", 1), None
     except BackendError as e:
-        return _err(f"{e}; every run finished before is saved in {args.db}; run the same command to finish", 1), None
+        return _err(f"{e}; nothing written" if discarded else
+                    f"{e}; every run finished before is saved in {args.db}; run the same command to finish", 1), None
     return 0, summary
+
+
+def _discard_if_no_run(store, pl) -> bool:
+    """A database this command created is removed again when the command fails before its first
+    run (as ``train`` does): no new database with the study registered and no runs.  A file that
+    existed before is never removed.  True where it was removed."""
+    try:
+        if any(store.done_runs(cid) for cid in pl.configs):
+            return False
+    except Exception:  # the database cannot say: keep it
+        return False
+    store.discard_if_new()
+    return not store.path.exists()
 
 
 def _execute_with_progress(store, pl, args, workers, title, runtime_env=None):

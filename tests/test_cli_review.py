@@ -217,6 +217,19 @@ def test_report_run_refuses_a_metrics_file_it_cannot_use(change, words, model, t
     assert not (tmp_path / "rep").exists()
 
 
+@pytest.mark.parametrize("text", ["", "# no settings\n", 'name = "ico"\n[provenance]\ngit_commit = "x"\n'])
+def test_report_run_refuses_a_config_file_without_a_configuration(text, model, tmp_path, capsys):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(model, run)
+    (run / "config.toml").write_text(text)
+    assert main(["report", "--run", str(run), "--out", str(tmp_path / "rep")]) == 2  # was built with the defaults
+    line = one_line(capsys)
+    assert line.startswith(f"acrolearn: error: --run: cannot read {run} (config.toml holds no configuration"), line
+    assert not (tmp_path / "rep").exists()
+
+
 def test_report_run_refuses_a_model_of_another_training(model, tmp_path, capsys):
     import shutil
 

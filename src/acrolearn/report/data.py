@@ -8,13 +8,14 @@ draws.
 
 from __future__ import annotations
 
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from acrolearn.analysis.curves import final_lc30
-from acrolearn.config.schema import Config, ConfigError
+from acrolearn.config.schema import SECTIONS, Config, ConfigError
 from acrolearn.learning.kernel import REC_FIELDS
 
 __all__ = ["ReportInputError", "ConfigData", "db_config_data", "run_dir_data", "experiment_data",
@@ -162,7 +163,10 @@ def run_dir_data(run_dir: Path) -> ConfigData:
         if not p.is_file():
             raise ReportInputError(f"--run: {run_dir} is not an acrolearn training folder (missing {p.name})")
     try:
-        cfg = Config.from_toml(need[0].read_text())
+        text = need[0].read_text()
+        cfg = Config.from_toml(text)
+        if not set(tomllib.loads(text)) & set(SECTIONS):  # empty: the default config would be reported
+            raise ValueError(f"{need[0].name} holds no configuration (none of the tables {', '.join(SECTIONS)})")
         m = pq.read_table(need[1]).to_pydict()
         if lacks := sorted({"run", "episode", *_METRIC_COLUMNS} - set(m)):
             raise ValueError(f"{need[1].name} lacks the columns {lacks}")

@@ -103,6 +103,17 @@ def test_calibrate_on_the_twin(capsys, tmp_path):
     assert code == 1 and "calibration: no swing" in err
 
 
+@pytest.mark.parametrize("device", ["twin", "pi"])  # the Pi's devices are not opened: no "imu:" fault
+@pytest.mark.parametrize("argv, field", [(["--seconds", "0.001"], "--seconds"),
+                                         (["--set", "calibration.seconds=0.19"], "calibration.seconds")])
+def test_calibrate_refuses_a_swing_too_short_to_record_before_recording(device, argv, field, capsys, tmp_path):
+    # was exit 1 after the recording, naming calibration.seconds for --seconds ("only 0 samples")
+    code, out, err = run(["rig", "calibrate", "--device", device, *argv, "--out", str(tmp_path / "cal")], capsys)
+    assert code == 2 and err.count("\n") == 1, err
+    assert err.startswith(f"acrolearn: error: {field}: must be at least 0.2 s (20 IMU samples"), err
+    assert not (tmp_path / "cal").exists()
+
+
 def test_the_main_cli_runs_rig(capsys):
     from acrolearn.cli import main as acrolearn_main
 

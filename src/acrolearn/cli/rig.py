@@ -99,6 +99,17 @@ def _prompt(dev, text: str):
         print(text, file=sys.stderr)
 
 
+def _check_swing_seconds(rs, seconds):
+    """ConfigError where the swing to record holds fewer IMU samples than the calibration needs
+    (checked before anything is recorded)."""
+    from acrolearn.rig.calibration import MIN_SAMPLES
+
+    option, v = ("--seconds", seconds) if seconds is not None else ("calibration.seconds", rs.calibration.seconds)
+    if round(v / rs.imu.period) < MIN_SAMPLES:
+        raise ConfigError(f"{option}: must be at least {MIN_SAMPLES * rs.imu.period:g} s ({MIN_SAMPLES} IMU samples "
+                          f"at imu.sample_rate_hz = {rs.imu.sample_rate_hz:g}), got {v:g}")
+
+
 @_guard
 def cmd_calibrate(args) -> int:
     from acrolearn.rig.calibration import c_exp_from_swing, model_c, record_free_swing
@@ -106,7 +117,7 @@ def cmd_calibrate(args) -> int:
     out_dir = Path(args.out) if args.out is not None else None
     if out_dir is not None:  # before the swing: an earlier result or a foreign folder is refused now
         _check_out(out_dir, overwrite=args.overwrite)
-    rs, cfg, dev, rt = _setup(args)
+    rs, cfg, dev, rt = _setup(args, check=lambda rs: _check_swing_seconds(rs, args.seconds))
     seconds = args.seconds if args.seconds is not None else rs.calibration.seconds
     servo = {"neutral": None}
     args._interrupted = lambda: ("interrupted during the calibration; nothing was written"

@@ -49,12 +49,16 @@ def rig_options() -> list:
 
 
 # ----------------------------------------------------------------------------- setup
-def _setup(args, learn_over=None):
+def _setup(args, learn_over=None, check=None):
+    """Settings, training config, devices and runtime of a rig command; ``check(rs)`` refuses bad
+    options that depend on the settings before the devices are opened."""
     from acrolearn.config.rig import learn_config, load_settings
     from acrolearn.rig.hal.devices import open_devices
     from acrolearn.rig.runtime import RigRuntime
 
     rs = load_settings(args.config, _overrides(args.set))
+    if check is not None:
+        check(rs)
     cfg = learn_config(rs, learn_over)
     if args.realtime and args.device != "twin":
         raise ConfigError("--realtime: only for --device twin (the rig always runs in real time)")

@@ -69,12 +69,15 @@ def _dedupe(ts, ys, min_gap):
     return np.array(keep_t), np.array(keep_y)
 
 
+MIN_SAMPLES = 20  # of a free swing: fewer are refused (``rig calibrate --seconds`` before recording)
+
+
 def c_exp_from_swing(t, theta, theta_d, cal, gyro_full_scale: float | None = None) -> CalibrationResult:
     """c_exp from a free swing's samples (theta [rad] from hanging down, theta_d [rad/s])."""
     t = np.asarray(t, dtype=float)
     th = _wrap_pi(theta)
     om = np.asarray(theta_d, dtype=float)
-    if t.size < 20:
+    if t.size < MIN_SAMPLES:
         raise CalibrationError(f"calibration: only {t.size} samples; record at least a few swings "
                                f"(calibration.seconds)")
     if gyro_full_scale is not None:

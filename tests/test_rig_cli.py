@@ -114,6 +114,17 @@ def test_calibrate_refuses_a_swing_too_short_to_record_before_recording(device, 
     assert not (tmp_path / "cal").exists()
 
 
+def test_run_refuses_seconds_shorter_than_one_control_step(capsys, tmp_path):
+    # the line named the derived field run.episode_seconds, not the option given
+    policy = tmp_path / "m.npz"
+    policy.write_bytes(b"")  # refused before the policy is read
+    code, out, err = run(["rig", "run", "--device", "twin", "--policy", str(policy), "--seconds", "0.001",
+                          "--out", str(tmp_path / "d")], capsys)
+    assert code == 2 and err.count("\n") == 1, err
+    assert err == "acrolearn: error: --seconds: must be at least run.dt = 0.1 s (one control step), got 0.001\n"
+    assert not (tmp_path / "d").exists()
+
+
 def test_the_main_cli_runs_rig(capsys):
     from acrolearn.cli import main as acrolearn_main
 

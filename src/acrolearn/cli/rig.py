@@ -18,7 +18,7 @@ import math
 import sys
 from pathlib import Path
 
-from acrolearn.cli.common import UsageError, _check_out, _err, _Parser, _staged, out_options
+from acrolearn.cli.common import UsageError, _check_out, _check_step, _err, _Parser, _staged, out_options
 from acrolearn.cli.rig_common import (
     EPISODES,
     RUN_SECONDS,
@@ -286,6 +286,8 @@ def _num(x) -> str:
 
 @_guard
 def cmd_run(args) -> int:
+    from acrolearn.config.rig import learn_config
+
     if args.policy == "":
         raise ConfigError("--policy: must be a file name (MODEL.npz), got an empty string")
     if not Path(args.policy).is_file():
@@ -293,7 +295,8 @@ def cmd_run(args) -> int:
     out = Path(args.out)
     protect = [args.policy]
     _check_out(out, overwrite=args.overwrite, protect=protect)
-    rs, cfg, dev, rt = _setup(args, {"learner.epsilon": 0.0, "run.episode_seconds": float(args.seconds)})
+    rs, cfg, dev, rt = _setup(args, {"learner.epsilon": 0.0, "run.episode_seconds": float(args.seconds)},
+                              check=lambda rs: _check_step(learn_config(rs).run.dt, seconds=args.seconds))
     args._interrupted = lambda: (f"interrupted during the policy run; nothing was written to {out}, a run is "
                                  f"saved only when it finishes{_servo_note(rt.servo_neutral_ok)}")
     args._saved = lambda: f"nothing was written to {out}"

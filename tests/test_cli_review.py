@@ -48,6 +48,17 @@ def test_simulate_refuses_a_target_set_that_h_target_would_replace(item, tmp_pat
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("argv, option", [(["--preset", "rotation"], "--preset rotation"),
+                                          (["--set", "task.kind=rotation"], "--set task.kind")])
+def test_simulate_refuses_a_rotation_task_naming_what_asked_for_it(argv, option, tmp_path, capsys):
+    # said "task.target_unit: a rotation target is 'sqrt_alpha' or 'abs'", a unit simulate itself sets
+    assert main(["simulate", "--controller", "smc", "--seconds", "1", *argv, "--out", str(tmp_path / "o")]) == 2
+    line = one_line(capsys)
+    assert line == (f"acrolearn: error: {option}: simulate runs an energy task, its target H_d set by --h-target; "
+                    "a rotation task (task.kind = 'rotation') is not supported"), line
+    assert not (tmp_path / "o").exists()
+
+
 @pytest.mark.parametrize("argv, says", [
     # --policy was not read at all (a text file passed), the classical controller ran
     (lambda tmp, pol: ["simulate", "--controller", "pumping", "--seconds", "1", "--policy", pol],

@@ -64,6 +64,11 @@ def cmd_simulate(args) -> int:
             if k in _overrides(args.set):
                 raise ConfigError(f"--set {k}: simulate takes the energy target from --h-target (H_d / alpha, "
                                   "default 1.3); give --h-target instead")
+        given = _overrides(args.set).get("task.kind")  # checked before the preset: its target unit would be named
+        if (kind := given or resolve_config(args.preset, args.set, None).task.kind) == "rotation":
+            where = "--set task.kind" if given else f"--preset {args.preset}"
+            raise ConfigError(f"{where}: simulate runs an energy task, its target H_d set by --h-target; "
+                              f"a {kind} task (task.kind = {kind!r}) is not supported")
         ov = {"task.target": args.h_target, "task.target_unit": "alpha"}
         if args.actuator:
             ov["actuator.model"] = args.actuator

@@ -18,7 +18,7 @@ import math
 import sys
 from pathlib import Path
 
-from acrolearn.cli.common import UsageError, _check_out, _err, _Parser, _staged, out_options
+from acrolearn.cli.common import UsageError, _check_out, _check_step, _err, _Parser, _staged, out_options
 from acrolearn.cli.rig_common import (
     EPISODES,
     RUN_SECONDS,
@@ -99,6 +99,17 @@ def _prompt(dev, text: str):
         print(text, file=sys.stderr)
 
 
+def _check_swing_seconds(rs, seconds):
+    """ConfigError where the swing to record holds fewer IMU samples than the calibration needs
+    (checked before anything is recorded)."""
+    from acrolearn.rig.calibration import MIN_SAMPLES
+
+    option, v = ("--seconds", seconds) if seconds is not None else ("calibration.seconds", rs.calibration.seconds)
+    if round(v / rs.imu.period) < MIN_SAMPLES:
+        raise ConfigError(f"{option}: must be at least {MIN_SAMPLES * rs.imu.period:g} s ({MIN_SAMPLES} IMU samples "
+                          f"at imu.sample_rate_hz = {rs.imu.sample_rate_hz:g}), got {v:g}")
+
+
 @_guard
 def cmd_calibrate(args) -> int:
     from acrolearn.rig.calibration import c_exp_from_swing, model_c, record_free_swing
@@ -106,7 +117,7 @@ def cmd_calibrate(args) -> int:
     out_dir = Path(args.out) if args.out is not None else None
     if out_dir is not None:  # before the swing: an earlier result or a foreign folder is refused now
         _check_out(out_dir, overwrite=args.overwrite)
-    rs, cfg, dev, rt = _setup(args)
+    rs, cfg, dev, rt = _setup(args, check=lambda rs: _check_swing_seconds(rs, args.seconds))
     seconds = args.seconds if args.seconds is not None else rs.calibration.seconds
     servo = {"neutral": None}
     args._interrupted = lambda: ("interrupted during the calibration; nothing was written"
@@ -275,6 +286,8 @@ def _num(x) -> str:
 
 @_guard
 def cmd_run(args) -> int:
+    from acrolearn.config.rig import learn_config
+
     if args.policy == "":
         raise ConfigError("--policy: must be a file name (MODEL.npz), got an empty string")
     if not Path(args.policy).is_file():
@@ -282,7 +295,8 @@ def cmd_run(args) -> int:
     out = Path(args.out)
     protect = [args.policy]
     _check_out(out, overwrite=args.overwrite, protect=protect)
-    rs, cfg, dev, rt = _setup(args, {"learner.epsilon": 0.0, "run.episode_seconds": float(args.seconds)})
+    rs, cfg, dev, rt = _setup(args, {"learner.epsilon": 0.0, "run.episode_seconds": float(args.seconds)},
+                              check=lambda rs: _check_step(learn_config(rs).run.dt, seconds=args.seconds))
     args._interrupted = lambda: (f"interrupted during the policy run; nothing was written to {out}, a run is "
                                  f"saved only when it finishes{_servo_note(rt.servo_neutral_ok)}")
     args._saved = lambda: f"nothing was written to {out}"

@@ -122,6 +122,23 @@ def test_fewer_than_three_runs_is_undecided_however_far_the_runs_lie():
     assert C.MIN_RUNS == 3
 
 
+def test_an_episode_number_not_within_the_run_is_a_lower_bound_only():
+    """Two curves that never reach a level both report episodes + 1: their difference is 0 by
+    construction, which must not read as "within the noise" (was: within the noise); one that is
+    never reached against one that is reached early still orders them."""
+    data = {"lo1": {"lc": _lc(-6.0, seed=1, runs=5)}, "lo2": {"lc": _lc(-6.0, seed=2, runs=5)},
+            "hi": {"lc": _lc(-0.2, seed=3, runs=5)}}
+    (both,) = C.evaluate([_claim("c", "reach('lo1', -1.0) > reach('lo2', -1.0)", delta=5.0)], data, **FAST)
+    ch = both["checks"][0]
+    assert (ch["estimate"], ch["low"], ch["high"]) == (0.0, 0.0, 0.0)  # 301 - 301 in every resample
+    assert ch["verdict"] == "undecided" and ch["censored"] == ["reach('lo1', -1.0)", "reach('lo2', -1.0)"]
+    (one,) = C.evaluate([_claim("c", "reach('lo1', -3.0) > reach('hi', -3.0)", delta=5.0)], data, **FAST)
+    assert one["verdict"] == "reproduced" and one["checks"][0]["censored"] == ["reach('lo1', -3.0)"]
+    (none,) = C.evaluate([_claim("c", "reach('hi', -3.0) < 300", delta=5.0)], data, **FAST)
+    assert none["checks"][0]["censored"] == [] and none["verdict"] == "reproduced"
+    assert "lower bound" in C.RULE
+
+
 def test_metrics_on_crafted_curves_for_every_resample():
     lc = np.array([[-10.0] * 10 + [-2.0] * 80, [-10.0] * 10 + [-4.0] * 80])  # 2 runs x 90
     ex = np.zeros_like(lc)

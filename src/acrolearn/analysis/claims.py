@@ -17,7 +17,9 @@ Verdict rule (:data:`RULE`): Q gets a confidence interval over runs at level 1 -
 - else *undecided*; *no data* when a configuration it uses has no runs.  A check with fewer
   than :data:`MIN_RUNS` runs in a configuration it uses is *undecided*: with two runs every
   bootstrap resample is one of them or their mean, so the interval is their range, far below
-  its nominal level.
+  its nominal level.  So is a check that compares two episode numbers that are both "not within
+  the run" (reported as episodes + 1, a lower bound only), and no check is *within the noise* on
+  such a number (:data:`CENSORED_RULE`).
 
 A claim is *refuted* when one of its checks is refuted, *reproduced* when all hold, *within
 the noise* when each holds or is within the noise, else *undecided*; *no data* when no check
@@ -38,17 +40,22 @@ from acrolearn.analysis.intervals import ALPHA, N_RESAMPLES, bootstrap_interval,
 from acrolearn.analysis.metrics import METRICS, WINDOW, Metrics, NoData
 from acrolearn.analysis.rules import BUILTINS, Check, Claim, claims_from_dict, load_claims, parse_check
 
-__all__ = ["CHECK_VERDICTS", "JUDGED_APART", "METRICS", "MIN_RUNS", "RULE", "VERDICTS", "Check", "Claim", "NoData",
-           "claim_verdict", "claims_of", "decide", "evaluate", "format_results", "load_claims", "parse_check",
-           "verdict_counts"]
+__all__ = ["CENSORED_RULE", "CHECK_VERDICTS", "JUDGED_APART", "METRICS", "MIN_RUNS", "RULE", "VERDICTS", "Check",
+           "Claim", "NoData", "claim_verdict", "claims_of", "decide", "evaluate", "format_results", "load_claims",
+           "parse_check", "verdict_counts"]
 
+#: an episode number that the curve never reaches within the run is reported as (episodes + 1), a lower
+#: bound only: two such values compared tell nothing, and no equivalence rests on one
+CENSORED_RULE = ("A check is 'undecided' when two of its episode numbers (reach, settle, stays_above) are "
+                 "'not within the run' (episodes + 1: a lower bound only), and cannot be 'within the noise' "
+                 "when one is.")
 RULE = ("Each check's quantity Q gets a confidence interval over runs at level 1 - 0.05/m (m: the claim's "
         "checks; a stratified BCa bootstrap). A check is 'within the noise' (an ordering of configurations) "
         "when the interval lies inside [-delta, delta], else 'holds' when it lies inside the claimed region R, "
         "'refuted' when it lies wholly outside R, else 'undecided' (also below 3 runs per configuration). "
         "A claim is refuted when one check is refuted, "
         "reproduced when all hold, within the noise when each holds or is within the noise, else undecided. "
-        "Verdicts use the mean over runs; the IQM is shown beside it.")
+        "Verdicts use the mean over runs; the IQM is shown beside it. " + CENSORED_RULE)
 #: the fewest runs per configuration that give a check an interval (fewer: undecided)
 MIN_RUNS = 3
 CHECK_VERDICTS = ("within the noise", "holds", "refuted", "undecided", "no data")
@@ -176,12 +183,17 @@ def _check_result(metrics: Metrics, claim: Claim, ch: Check, level: float, n_res
                 cache[key] = {"mean": _num(e), "iqm": _num(ei), "low": _num(lo), "high": _num(hi)}
             out["values"][key] = cache[key]
         est, est_iqm, lo, hi = _interval(q, level, n_resamples, seed)
+        censored = sorted({ast.unparse(c) for c, name, args in q.calls
+                           if (at := metrics.censored_at(name, args)) is not None
+                           and out["values"][ast.unparse(c)]["mean"] == at})
     except NoData as e:
         return {**out, "verdict": "no data", "missing": e.what, "estimate": None, "iqm": None, "low": None,
                 "high": None, "runs": None}
     v = str(decide(lo, hi, ch.low, ch.high, ch.delta, ch.ordering, ch.open_low, ch.open_high))
+    if len(censored) > 1 or (censored and v == "within the noise"):
+        v = "undecided"  # see CENSORED_RULE
     return {**out, "verdict": v, "estimate": _num(est), "iqm": _num(est_iqm), "low": _num(lo), "high": _num(hi),
-            "runs": dict(zip(q.keys, q.sizes, strict=True))}
+            "runs": dict(zip(q.keys, q.sizes, strict=True)), "censored": censored}
 
 
 def _as_claims(claims) -> list[Claim]:

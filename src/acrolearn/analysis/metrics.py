@@ -42,7 +42,7 @@ import numpy as np
 from acrolearn.analysis.curves import moving_average
 from acrolearn.analysis.intervals import iqm
 
-__all__ = ["METRICS", "NoData", "Metrics", "SETTLE_TOL", "WINDOW", "comparison_samples"]
+__all__ = ["CENSORED", "METRICS", "NoData", "Metrics", "SETTLE_TOL", "WINDOW", "comparison_samples"]
 
 WINDOW = 30
 SETTLE_TOL = 0.5
@@ -54,6 +54,10 @@ METRICS: dict[str, tuple[int, int]] = {
     "reach": (2, 2), "irregularity": (1, 1), "irregularity_time": (2, 2), "exits": (1, 1), "exit_cost": (1, 1),
     "final_time_after": (2, 2), "irregularity_time_after": (2, 2), "run_value": (2, 2), "cmp": (3, 3),
 }
+
+
+#: the metrics that report an episode number, (episodes + 1) where the curve never gets there
+CENSORED = ("reach", "settle", "stays_above")
 
 
 class NoData(Exception):
@@ -156,6 +160,13 @@ class Metrics:
         return float(s)
 
     # ------------------------------------------------------------------ metrics
+    def censored_at(self, name: str, args: tuple) -> float | None:
+        """The value a metric reports for "not within the run" (episodes + 1) where it can report one
+        (``reach``, ``settle``, ``stays_above``: episode numbers of a curve); None for the others."""
+        if name not in CENSORED:
+            return None
+        return float(self._lc30(args[0]).shape[-1] + 1)
+
     def value(self, name: str, args: tuple, idx: np.ndarray, agg=np.mean) -> np.ndarray:
         """The metric for every resample in ``idx`` (..., n) of its stratum."""
         return np.asarray(getattr(self, "m_" + name)(idx, agg, *args), dtype=float)

@@ -316,6 +316,7 @@ def test_results_page_shows_every_results_folder(tmp_path):
     src = ROOT / "results" / "simulation-paper"
     for act in ("paper", "physical"):
         shutil.copytree(src, tmp_path / f"simulation-{act}")
+        (tmp_path / f"simulation-{act}" / "claims-decided.json").unlink(missing_ok=True)  # pilots only
     doc = json.loads((src / "claims-pilot.json").read_text())
     first = doc["claims"][0]
     flipped = next(v for v in ("refuted", "reproduced") if v != first["verdict"])

@@ -133,6 +133,9 @@ def test_ctrl_c_exit_130_keeps_finished_runs(cluster, reference, tmp_path):
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=60)
     line = one_line(proc, err, 130)
+    if "nothing written" in line:  # stopped before its first run: the new database is removed, as train does
+        assert "interrupted" in line and not db.exists(), err
+        return
     assert "interrupted" in line and "saved" in line, err
     assert set(contents(db)["runs"]) <= set(contents(reference)["runs"])  # whole runs only
 

@@ -25,6 +25,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import platform
 import tempfile
 import time
 from pathlib import Path
@@ -206,11 +208,15 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=100.0, help="excitation per draw [s] (the log is a few s more)")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "identify.json"))
     ap.add_argument("--predict", type=int, default=0, help="instead: held-out 2 s-ahead prediction on N draws")
+    ap.add_argument("--note", help="with --merge: how the shards ran (machine, load, commit), in place of their notes")
     args = ap.parse_args(argv)
     if args.merge:
-        recs = sorted((r for f in args.merge for r in json.loads(Path(f).read_text())["draws"]),
-                      key=lambda r: r["draw"])
-        Path(args.out).write_text(json.dumps({"summary": summary(recs), "draws": recs}, indent=1) + "\n")
+        docs = [json.loads(Path(f).read_text()) for f in args.merge]
+        recs = sorted((r for d in docs for r in d["draws"]), key=lambda r: r["draw"])
+        notes = [args.note] if args.note else [d["note"] for d in docs if d.get("note")]  # --note replaces theirs
+        shards = [s for d in docs for s in (d.get("shards") or ([d["run"]] if "run" in d else []))]
+        Path(args.out).write_text(json.dumps({**({"note": " | ".join(notes)} if notes else {}), "shards": shards,
+                                              "summary": summary(recs), "draws": recs}, indent=1) + "\n")
         rows = [r["predict"] for r in recs if "predict" in r]
         if rows:  # the held-out predictions of --predict-too, as --predict writes them
             Path(args.out).with_name("identify-predict.json").write_text(
@@ -225,6 +231,10 @@ def main(argv=None) -> int:
                 print(json.dumps(rows[-1]), flush=True)
         Path(args.out).write_text(json.dumps({"summary": predict_summary(rows), "predict": rows}, indent=1) + "\n")
         return 0
+    from acrolearn.provenance import provenance
+
+    run = {**provenance(), "draws": [args.start, args.start + args.draws - 1], "seed": args.seed,
+           "seconds": args.seconds, "node": platform.node(), "cpus": os.cpu_count(), "load_before": os.getloadavg()}
     recs = []
     with tempfile.TemporaryDirectory(prefix="acrolearn-bench-identify-") as tmp:
         for k in range(args.start, args.start + args.draws):
@@ -232,8 +242,10 @@ def main(argv=None) -> int:
             recs.append(rec)
             print(json.dumps({"draw": k, "fit_s": rec["fit_s"], **{n: round(p["err"] / p["se"], 2)
                                                                     for n, p in rec["params"].items()}}), flush=True)
+            rec["load"] = os.getloadavg()
             Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-            Path(args.out).write_text(json.dumps({"summary": summary(recs), "draws": recs}, indent=1) + "\n")
+            Path(args.out).write_text(json.dumps({"run": run, "summary": summary(recs), "draws": recs},
+                                                 indent=1) + "\n")
     print(json.dumps(summary(recs), indent=2))
     return 0
 

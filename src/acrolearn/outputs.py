@@ -39,6 +39,7 @@ __all__ = [
     "MANIFEST_FORMAT",
     "OutputError",
     "check_target",
+    "check_writable",
     "claim_folder",
     "commit_stage",
     "read_manifest",
@@ -131,7 +132,7 @@ def _foreign(folder: Path, manifest: dict) -> list[str]:
     return sorted(_listing(folder) - allowed)
 
 
-def _check_writable(folder: Path, option: str):
+def check_writable(folder: Path, option: str):
     """Refuse, before any work, a place where the staging folder cannot be made (a read-only folder or
     file system, /proc): a folder is made there and removed at once (a permission test alone passes
     for root).  The staging folder is made in ``folder`` or in a new folder below it."""
@@ -159,7 +160,7 @@ def check_target(out: Path, *, option: str = "--out", overwrite: bool = False,
         if parent.exists():
             if not parent.is_dir():
                 raise OutputError(f"{option}: {out}: {parent} is a file, not a folder")
-            _check_writable(parent, option)
+            check_writable(parent, option)
             break
     if not out.exists():
         if out.is_symlink():

@@ -220,14 +220,14 @@ def _check_new_db(db):
     refused like an ``--out`` there (OutputError, exit 2), before any work."""
     from pathlib import Path
 
-    from acrolearn.outputs import _check_writable
+    from acrolearn.outputs import check_writable
 
     p = Path(db)
     if p.exists() or p.is_symlink():
         return
     parent = next((q for q in p.absolute().parents if q.exists()), None)
     if parent is not None and parent.is_dir():
-        _check_writable(parent, "--db")
+        check_writable(parent, "--db")
 
 
 def _open_read(db):

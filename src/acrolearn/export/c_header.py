@@ -46,7 +46,7 @@ from acrolearn.learning.modelfile import load_model
 from acrolearn.mdp.encoding import (
     encoded_states,
 )
-from acrolearn.outputs import _check_writable, write_file_atomic
+from acrolearn.outputs import check_writable, write_file_atomic
 
 __all__ = ["DEFAULT_PREFIX", "c_header", "check_output", "check_prefix", "export_c", "load_policy",
            "written_by_export"]
@@ -70,7 +70,7 @@ def check_output(path, field: str = "--c") -> Path:
         raise ConfigError(f"{field}: the folder {parent} does not exist; create it or choose another path")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise ConfigError(f"{field}: cannot write to the folder {parent} (permission denied); choose another path")
-    _check_writable(parent, field)  # a read-only file system, /proc: the permission test passes for root
+    check_writable(parent, field)  # a read-only file system, /proc: the permission test passes for root
     return p
 
 

@@ -60,11 +60,12 @@ def cmd_simulate(args) -> int:
     from acrolearn.sim.rollout import simulate
 
     try:
+        given = _overrides(args.set)
         for k in ("task.target", "task.target_unit"):  # --h-target (default 1.3) would replace them unseen
-            if k in _overrides(args.set):
+            if k in given:
                 raise ConfigError(f"--set {k}: simulate takes the energy target from --h-target (H_d / alpha, "
                                   "default 1.3); give --h-target instead")
-        given = _overrides(args.set).get("task.kind")  # checked before the preset: its target unit would be named
+        given = given.get("task.kind")  # checked before the preset: its target unit would be named
         if (kind := given or resolve_config(args.preset, args.set, None).task.kind) == "rotation":
             where = "--set task.kind" if given else f"--preset {args.preset}"
             raise ConfigError(f"{where}: simulate runs an energy task, its target H_d set by --h-target; "

@@ -26,7 +26,7 @@ from acrolearn.cli.common import (
     workers_option,
 )
 from acrolearn.cli.rig_common import EPISODES, EXPERIMENT_SEED, RUNS, _oserror, _signal_code, _sigterm_raises
-from acrolearn.config.errors import ConfigError
+from acrolearn.config.errors import ConfigError, require_name
 from acrolearn.config.overrides import parse_override
 from acrolearn.outputs import OutputError
 
@@ -112,8 +112,7 @@ def cmd_reproduce_experiment(args) -> int:
 
         base = load_settings(args.config)
         the_plan = plan(study, names, runs, args.episodes, args.seed, base, over)
-        if args.out == "":  # Path("") is the working directory: as `train --out ""`
-            raise OutputError("--out: must be a folder name, got an empty string")
+        require_name(args.out, "--out", "a folder name", OutputError)  # as `train --out ""`
         out = Path(args.out)
         stage = _check_stage(out, args.overwrite, args.db, study)
         from acrolearn.cli.decide import apart_folder, check_results

@@ -30,7 +30,7 @@ from acrolearn.cli.rig_common import (
     _setup,
     rig_options,
 )
-from acrolearn.config.errors import ConfigError
+from acrolearn.config.errors import ConfigError, require_name
 from acrolearn.outputs import OutputError
 
 
@@ -288,8 +288,7 @@ def _num(x) -> str:
 def cmd_run(args) -> int:
     from acrolearn.config.rig import learn_config
 
-    if args.policy == "":
-        raise ConfigError("--policy: must be a file name (MODEL.npz), got an empty string")
+    require_name(args.policy, "--policy", "a file name (MODEL.npz)")
     if not Path(args.policy).is_file():
         raise ConfigError(f"--policy: {args.policy} is not a file")
     out = Path(args.out)

@@ -19,7 +19,7 @@ import threading
 from acrolearn.cli.common import _err, _overrides, json_option, set_option
 from acrolearn.config.domains import WORKERS as WORKER_DOMAIN
 from acrolearn.config.domains import Domain, Limit, arg_type
-from acrolearn.config.errors import ConfigError
+from acrolearn.config.errors import ConfigError, require_name
 from acrolearn.config.schema import RunParams
 from acrolearn.outputs import OutputError
 
@@ -123,8 +123,7 @@ def _guard(fn):
             return f"{line}; {note()}" if note else line
 
         try:
-            if getattr(args, "out", None) == "":  # Path("") is the working directory: as `train --out ""`
-                raise OutputError("--out: must be a folder name, got an empty string")
+            require_name(getattr(args, "out", None), "--out", "a folder name", OutputError)  # as `train --out ""`
             with _sigterm_raises():
                 return fn(args)
         except (ConfigError, OutputError) as e:

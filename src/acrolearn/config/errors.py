@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import NoReturn
 
-__all__ = ["ConfigError", "fail"]
+__all__ = ["ConfigError", "fail", "require_name"]
 
 
 class ConfigError(ValueError):
@@ -19,3 +19,10 @@ class ConfigError(ValueError):
 def fail(name: str, msg: str) -> NoReturn:
     """Raise :class:`ConfigError` ``"name: msg"``."""
     raise ConfigError(f"{name}: {msg}")
+
+
+def require_name(path, field: str, what: str = "a file name", error: type[Exception] = ConfigError) -> None:
+    """Raise ``error`` ``"field: must be WHAT, got an empty string"`` where ``path`` is ``""``
+    (``Path("")`` is the working directory, which no file or folder option means); None passes."""
+    if path is not None and str(path) == "":
+        raise error(f"{field}: must be {what}, got an empty string")

@@ -32,7 +32,7 @@ from acrolearn.config.domains import (
     table,
     validate,
 )
-from acrolearn.config.errors import ConfigError, fail
+from acrolearn.config.errors import ConfigError, fail, require_name
 from acrolearn.config.overrides import apply_overrides
 from acrolearn.config.presets import load_preset
 from acrolearn.config.schema import Config
@@ -249,8 +249,7 @@ def default_toml_text() -> str:
 def load_settings(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> RigSettings:
     """The defaults, a user TOML file over them (missing keys keep the defaults), then overrides."""
     d = tomllib.loads(default_toml_text())
-    if path is not None and str(path) == "":  # Path("") is the working directory
-        raise ConfigError("--config: must be a file name, got an empty string")
+    require_name(path, "--config")
     if path is not None:
         p = Path(path)
         try:

@@ -22,7 +22,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from acrolearn.config.errors import ConfigError
+from acrolearn.config.errors import ConfigError, require_name
 from acrolearn.config.presets import load_preset
 from acrolearn.config.schema import Config
 from acrolearn.control.base import Controller
@@ -240,8 +240,7 @@ def load_policies(path) -> tuple[list, Config]:
     every ``models/run-*.npz``, which must share one config); with that config."""
     from pathlib import Path
 
-    if str(path) == "":  # Path("") is the working directory
-        raise ConfigError("policy: must be a file or folder name (MODEL.npz or a training folder), got an empty string")
+    require_name(path, "policy", "a file or folder name (MODEL.npz or a training folder)")
     path = Path(path)
     files = sorted((path / "models").glob("run-*.npz")) if path.is_dir() else [path]
     if not files:

@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from acrolearn.config.errors import ConfigError
+from acrolearn.config.errors import ConfigError, require_name
 from acrolearn.config.schema import Config
 from acrolearn.export.c_text import DEFAULT_PREFIX, MARKER, c_header, check_prefix
 from acrolearn.learning.modelfile import load_model
@@ -56,8 +56,7 @@ __all__ = ["DEFAULT_PREFIX", "c_header", "check_output", "check_prefix", "export
 def check_output(path, field: str = "--c") -> Path:
     """The output file's path: its folder must exist and be writable, and it must not be a folder."""
     p = Path(path)
-    if str(path) == "":
-        raise ConfigError(f"{field}: must be the path of a file to write, e.g. policy.h, got an empty string")
+    require_name(path, field, "the path of a file to write, e.g. policy.h")
     if str(path) in (".", "..") or p.is_dir():
         raise ConfigError(f"{field}: {path} is a directory; give the path of a file to write, e.g. policy.h")
     parent = p.resolve().parent
@@ -91,8 +90,7 @@ def load_policy(path) -> tuple[np.ndarray, Config, dict, str]:
     """Read MODEL.npz: ``(policy, config, meta, config_toml)``; ConfigError naming MODEL if unusable."""
     p = Path(path)
     what = "an acrolearn model file (MODEL.npz, e.g. runs/ico/models/run-000.npz from `acrolearn train --out`)"
-    if str(path) == "":
-        raise ConfigError(f"MODEL: must be the name of {what}, got an empty string")
+    require_name(path, "MODEL", f"the name of {what}")
     if not p.exists():
         raise ConfigError(f"MODEL: {path} does not exist; expected {what}")
     if p.is_dir():

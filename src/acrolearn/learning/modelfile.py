@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from acrolearn.config.errors import ConfigError
+from acrolearn.config.errors import ConfigError, require_name
 from acrolearn.config.schema import Config
 from acrolearn.learning.model import TabularModel
 from acrolearn.mdp.encoding import encoded_states
@@ -94,8 +94,7 @@ def load_model(path: Path, expect: Config | None = None) -> tuple[TabularModel, 
     import zipfile
     import zlib
 
-    if str(path) == "":  # Path("") is the working directory
-        raise ConfigError("policy: must be a file name (MODEL.npz), got an empty string")
+    require_name(path, "policy", "a file name (MODEL.npz)")
     path = Path(path)
 
     def bad(msg):

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from acrolearn.config.errors import require_name
 from acrolearn.config.schema import ConfigError
 from acrolearn.rig.rawlog import IMU, SERVO
 
@@ -77,8 +78,7 @@ def _finite(cur: dict, kind: str) -> bool:
 
 def read_log(path, rs, cfg) -> list[Session]:
     """The sessions of one log, checked against the rig settings ``rs`` and config ``cfg``."""
-    if str(path) == "":  # Path("") is the working directory
-        raise ConfigError("--log: must be a file name, got an empty string")
+    require_name(path, "--log")
     p = Path(path)
     try:
         data = p.read_bytes()

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from acrolearn.config.errors import require_name
 from acrolearn.store.errors import StoreInputError, StoreRuntimeError, classify
 from acrolearn.store.schema import FORMAT, MIGRATIONS, SCHEMA_VERSION, create_tables, migrate
 from acrolearn.store.shield import shielded
@@ -32,8 +33,7 @@ class Database:
     def __init__(self, path: str | Path, read_only: bool = False, create: bool = True):
         import duckdb
 
-        if str(path) == "":  # Path("") is the working directory
-            raise StoreInputError("--db: must be a file name, got an empty string")
+        require_name(path, "--db", error=StoreInputError)
         self.path = Path(path)
         self.read_only = read_only
         self.schema_version = SCHEMA_VERSION  # of the open file (an older one only if it could not be migrated)

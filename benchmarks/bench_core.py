@@ -103,7 +103,14 @@ def bench_pi_physical(episodes: int, repeats: int = 7) -> dict:
     needed, policy iteration's share of its time), then on its final model: the band the
     band LU would need (in the solver's order and after reverse Cuthill-McKee), and SuperLU's
     factorisation with COLAMD, with COLAMD's ordering given again (the factors are the same,
-    the ordering's own cost spared) and in the natural order, against one solve.  CPU medians.
+    the ordering's own cost spared) and in the natural order, against one solve; the same in
+    single precision, a solve with several right-hand sides at once, and UMFPACK's
+    factorisation where kvxopt is installed (not a dependency of acrolearn).  CPU medians.
+
+    ``evaluation_floor_ms``: what an episode's first round (the old policy on the new
+    counts) costs at least, the cheaper of a factorisation with the ordering given and the
+    run's mean GMRES steps per certified round times one solve; ``pi_share_floor`` sets it
+    against the run's episode loop and model update per episode.
     """
     from scipy.sparse.csgraph import reverse_cuthill_mckee
     from scipy.sparse.linalg import splu
@@ -139,6 +146,23 @@ def bench_pi_physical(episodes: int, repeats: int = 7) -> dict:
     coo = sym[p][:, p].tocoo()
     rcm = int(np.abs(coo.row - coo.col).max())
     tried = int(np.count_nonzero(m.nsa[np.arange(m.n_states) * m.n_actions + m.policy]))
+    f32_ms, _ = cpu_ms(lambda: splu(at[:, rows].astype(np.float32), permc_spec="NATURAL"))
+    multi = {}
+    for k in (1, 16, 64):
+        rhs = np.asfortranarray(np.random.default_rng(k).standard_normal((m.n_states, k)))
+        multi[str(k)] = cpu_ms(lambda rhs=rhs: lu.solve(rhs, trans="T"))[0] / k
+    try:
+        from kvxopt import spmatrix, umfpack
+
+        a = at.T.tocoo()
+        ka = spmatrix(a.data.tolist(), a.row.tolist(), a.col.tolist(), size=a.shape)
+        sym_ms, fs = cpu_ms(lambda: umfpack.symbolic(ka))
+        umf = {"symbolic_ms": sym_ms, "numeric_ms": cpu_ms(lambda: umfpack.numeric(ka, fs))[0]}
+    except ImportError:
+        umf = "kvxopt not installed"
+    steps = slu.steps / max(slu.certified + slu.failed, 1)
+    floor = min(given_ms, steps * solve_ms)
+    loop = (r.kernel_seconds + r.merge_seconds) / episodes * 1e3
     return {"episodes": episodes, "n_states": m.n_states, "states_with_tried_policy_action": tried,
             "nnz_A": int(at.nnz), "superlu_factorisations_per_episode": slu.factorisations / episodes,
             "certified_rounds_per_episode": slu.certified / episodes,
@@ -148,7 +172,11 @@ def bench_pi_physical(episodes: int, repeats: int = 7) -> dict:
             "superlu_colamd_ms": colamd_ms, "superlu_given_colamd_order_ms": given_ms,
             "superlu_natural_ms": natural_ms, "solve_ms": solve_ms,
             "factor_nnz_colamd": int(lu.nnz), "factor_nnz_given_order": int(lu2.nnz),
-            "factor_nnz_natural": int(lu3.nnz)}
+            "factor_nnz_natural": int(lu3.nnz), "superlu_given_order_float32_ms": f32_ms,
+            "solve_ms_per_rhs": multi, "umfpack": umf,
+            "carried_rounds_per_episode": slu.carried / episodes, "failed_rounds_per_episode": slu.failed / episodes,
+            "gmres_steps_per_round": steps, "loop_and_update_ms_per_episode": loop,
+            "evaluation_floor_ms": floor, "pi_share_floor": floor / (floor + loop)}
 
 
 def bench_gymnasium(n: int = 200_000) -> dict:

@@ -18,6 +18,10 @@ shared machine; ``uptime``'s load is recorded before every probe.  Measured per 
 - the ICO end to end (paper actuator, 2 runs batched, policy iteration included): agent
   steps per CPU second, i.e. per core.
 
+Each side also hashes what its reduced study learned (every episode's reward, energy and
+policy-iteration count, and the final policies, per configuration): ``same_results`` says
+whether the two sides learned the same, so a speed change that alters a policy shows.
+
 Writes benchmarks/results/speed.json.
 """
 
@@ -76,17 +80,32 @@ def probe(configs: list[str], episodes: int, runs: int) -> dict:
         c = time.process_time() - c0
         p = sum(r.pi_seconds for r in res)
         b = sum(r.kernel_seconds + r.merge_seconds + r.pi_seconds for r in res)
-        out["study"][name] = {"cpu_seconds": c, "pi_share_of_worker_time": p / b}
+        out["study"][name] = {"cpu_seconds": c, "pi_share_of_worker_time": p / b, "results_sha256": _learned(res)}
         cpu += c
         pi += p
         busy += b
     out["study_cpu_seconds"] = cpu
     out["study_pi_share_of_worker_time"] = pi / busy
+    out["study_pi_seconds"] = pi
     cfg = load_preset("ico", {"run.episodes": max(episodes // 3, 10)})
     c0 = time.process_time()
     res = train_batch(cfg, [0, 1])
     out["ico_steps_per_cpu_second"] = sum(r.steps for r in res) / (time.process_time() - c0)
     return out
+
+
+def _learned(results) -> str:
+    """sha256 of what the runs learned: their curves (no timings) and final policies."""
+    import hashlib
+
+    import numpy as np
+
+    h = hashlib.sha256()
+    for r in results:
+        for k in ("mean_reward", "mean_energy", "pi_iterations"):
+            h.update(np.ascontiguousarray(r.episodes[k]).tobytes())
+        h.update(np.ascontiguousarray(r.model.policy).tobytes())
+    return h.hexdigest()
 
 
 def _load() -> str:
@@ -141,19 +160,25 @@ def main(argv=None) -> int:
             got[name] = _side(src, args)
             print(f"round {r + 1} {name}: {json.dumps(got[name])}", file=sys.stderr)
         rounds.append(got)
-    res: dict = {"settings": {"configs": args.configs, "episodes": args.episodes, "runs": args.runs,
+    from acrolearn.provenance import provenance
+
+    res: dict = {**provenance(), "command": "python benchmarks/bench_speed.py " + " ".join(argv or sys.argv[1:]),
+                 "settings": {"configs": args.configs, "episodes": args.episodes, "runs": args.runs,
                               "rounds": args.rounds, "cpus": os.cpu_count()},
                  "sides": {k: _commit_of(v) for k, v in sides.items()}, "rounds": rounds}
     if "A" in sides:
         keys = {"cold_pi_case6_paper": ("cold_pi_cpu_ms", "case6-paper"),
                 "cold_pi_case6_physical": ("cold_pi_cpu_ms", "case6-physical"),
                 "study_cpu_seconds": ("study_cpu_seconds", None),
+                "study_pi_seconds": ("study_pi_seconds", None),
                 "ico_steps_per_cpu_second": ("ico_steps_per_cpu_second", None)}
         med = {}
         for label, (k, sub) in keys.items():
             vals = [(g["B"][k][sub] / g["A"][k][sub]) if sub else _ratio(g["B"], g["A"], k) for g in rounds]
             med[label] = statistics.median(vals)
         res["ratio_B_over_A_median"] = med
+        res["same_results"] = all(g[side]["study"][c]["results_sha256"] == rounds[0]["A"]["study"][c]["results_sha256"]
+                                  for g in rounds for side in sides for c in args.configs)
     dest = HERE.parent / "results" / "speed.json"
     dest.write_text(json.dumps(res, indent=2) + "\n")
     print(json.dumps(res.get("ratio_B_over_A_median", rounds[-1]["B"]), indent=1))

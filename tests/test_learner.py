@@ -245,6 +245,71 @@ def test_improve_checked_is_improve_policy_or_refuses():
     np.testing.assert_array_equal(before, m.policy)  # left as it was
 
 
+def test_gmres_right_solves_on_the_factors_of_a_nearby_matrix():
+    """From the factors of A, GMRES solves a matrix that differs from A in a few rows within
+    that many steps plus one; with A's own factors, in one step; kmax caps the steps."""
+    from scipy.sparse import csr_matrix, identity
+    from scipy.sparse import random as sprandom
+    from scipy.sparse.linalg import splu
+
+    from acrolearn.learning.sparse import gmres_right
+
+    rng = np.random.default_rng(5)
+    n = 300
+    p = sprandom(n, n, density=0.02, random_state=rng, format="csr")
+    p = csr_matrix(p.multiply(1.0 / np.maximum(np.asarray(p.sum(axis=1)), 1e-300)))  # stochastic (or zero) rows
+    a = (identity(n, format="csr") - 0.999 * p).tocsr()
+    b = -rng.random(n)
+    lu = splu(a.tocsc())
+    x, steps = gmres_right(a, b, np.zeros(n), lu.solve, 1e-12 * np.linalg.norm(b), 20)
+    assert steps == 1
+    np.testing.assert_allclose(a @ x, b, atol=1e-10)
+    a2 = a.tolil()
+    for r in (3, 50, 200):  # three rows replaced
+        a2[r, :] = 0.0
+        a2[r, r] = 1.0
+        a2[r, (r + 7) % n] = -0.999
+    a2 = a2.tocsr()
+    want = splu(a2.tocsc()).solve(b)
+    x, steps = gmres_right(a2, b, np.zeros(n), lu.solve, 1e-12 * np.linalg.norm(b), 20)
+    assert steps <= 4
+    np.testing.assert_allclose(x, want, rtol=1e-9, atol=1e-9)
+    x, steps = gmres_right(a2, b, np.zeros(n), lu.solve, 0.0, 2)
+    assert steps == 2
+
+
+@pytest.mark.skipif(not JIT_ENABLED, reason="the certified rounds are of the compiled path")
+def test_a_round_on_newer_counts_is_certified_on_the_older_factors(monkeypatch):
+    """After a few more transitions (an episode's merge), the first round is solved on the
+    factors of the counts before them, and policy iteration ends where the exact solver does."""
+    import acrolearn.learning.sparse as sparse
+    from acrolearn.config.presets import load_preset
+    from acrolearn.learning.train import train_batch
+
+    cfg = load_preset("ico", {"actuator.model": "physical", "run.episodes": 12, "run.episode_seconds": 40.0})
+    gamma = cfg.learner.gamma ** cfg.learner.hold_steps
+    m = train_batch(cfg, [0])[0].model
+    m.policy_iteration(gamma, exact_at_end=False)  # the factors are of these counts
+    na = m.n_actions
+    pairs = np.flatnonzero(m.nsa.reshape(-1, na)[np.arange(m.n_states), m.policy] > 0)[:40]
+    for s in pairs:  # one more transition of each: to its first successor, at its mean reward
+        sa = s * na + int(m.policy[s])
+        m.rsum[sa] += m.rsum[sa] / m.nsa[sa]
+        m.cnt[sa, 0] += 1
+        m.nsa[sa] += 1
+    m._version += 1
+    ref = TabularModel.from_arrays(m.n_states, m.n_actions, {k: v.copy() for k, v in m.arrays().items()},
+                                   order=m.order)
+    ref.policy_iteration(gamma)  # every round exact
+    before = (m._slu.carried, m._slu.factorisations)
+    monkeypatch.setattr(sparse, "WORTH", 1e9)  # MAX_STEPS, whatever the steps and factorisations cost here
+    m.policy_iteration(gamma, exact_at_end=False)
+    assert m._slu.carried > before[0]  # rounds on the newer counts, solved on the older factors ...
+    assert m._slu.factorisations == before[1]  # ... with no new factorisation
+    np.testing.assert_array_equal(m.policy, ref.policy)
+    np.testing.assert_allclose(m.v, ref.v, rtol=1e-9, atol=1e-9)
+
+
 @pytest.mark.skipif(not JIT_ENABLED, reason="the certified rounds are of the compiled path")
 @pytest.mark.parametrize("preset,actuator", [("ico", "physical"), ("case4", "physical"), ("case8", "paper")])
 def test_certified_rounds_give_the_exact_solvers_policy_after_every_episode(monkeypatch, preset, actuator):

@@ -11,6 +11,12 @@ writes benchmarks/results/ray.json: the cluster start time, both study times, th
 node, the two-node/one-node ratios, the acrolearn version and commit, the machine and its
 load (1-minute load average before and after each study).
 
+Then, on the two-node cluster, ``node_kill``: the same study once more, its worker node's
+processes killed (SIGKILL, as a lost machine goes) while a task runs there; recorded: the exit
+code, the wall time, the runs written and per node, whether the database holds what the
+two-node cold study's does (timing columns aside, ``Store.table_rows``), and the runs a rerun
+writes (0: nothing was lost or left half-done).
+
 On a machine of few cores shared with other work, two nodes of one CPU each cannot run
 faster than its free cores allow: the numbers then mostly show Ray's overhead (node start,
 worker start, task and result transfer) beside the training, not a cluster's speed-up.
@@ -48,6 +54,46 @@ def _study(address: str, db: Path, args) -> dict:
             "load_before": load0, "load_after": _load()}
 
 
+def _contents(path: Path) -> dict:
+    from acrolearn.store import Store
+
+    with Store(path, read_only=True) as s:
+        return {t: s.table_rows(t) for t in ("configurations", "study_configs", "runs", "episodes", "trajectories",
+                                             "value_functions")}
+
+
+def _node_kill(cluster, db: Path, reference: Path, args) -> dict:
+    """The study with the worker node (node 1) killed while one of its tasks is in flight."""
+    cmd = [sys.executable, "-m", "acrolearn", "study", "run", args.study, "--db", str(db), "--quiet", "--json",
+           "--backend", "ray", "--address", cluster.address, "--runs", str(args.runs), "--workers", str(args.tasks),
+           "--set", f"run.episodes={args.episodes}"]
+    load0, t0 = _load(), time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        while not cluster.task_running(1):
+            if proc.poll() is not None or time.perf_counter() - t0 > 600:
+                raise SystemExit("bench_ray: no task ran on the worker node to kill")
+            time.sleep(0.02)
+        killed_at = time.perf_counter() - t0
+        cluster.kill_node(1)
+        out, err = proc.communicate(timeout=900)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    wall = time.perf_counter() - t0
+    res = {"exit_code": proc.returncode, "killed_at_seconds": round(killed_at, 2), "wall_seconds": round(wall, 2),
+           "load_before": load0, "load_after": _load()}
+    if proc.returncode != 0:
+        return {**res, "stderr": err.strip()[-400:]}
+    s = json.loads(out)
+    res.update(runs_written=s["runs_written"], runs_per_node=sorted(s["ray_nodes"].values(), reverse=True),
+               same_content_as_two_node_cold=_contents(db) == _contents(reference))
+    again = subprocess.run(cmd, capture_output=True, text=True)  # the head alone now: every run is there
+    res["rerun_exit_code"] = again.returncode
+    res["rerun_runs_written"] = json.loads(again.stdout)["runs_written"] if again.returncode == 0 else None
+    return res
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--study", default="mass")
@@ -74,6 +120,9 @@ def main():
                     print(f"{nodes} node(s), {phase}: {res[phase]['wall_seconds']:.1f} s "
                           f"(runs per node {res[phase]['runs_per_node']}, load {res[phase]['load_after'][0]})",
                           file=sys.stderr, flush=True)
+                if nodes == 2:
+                    res["node_kill"] = _node_kill(c, Path(tmp) / "n2-kill.duckdb", Path(tmp) / "n2-cold.duckdb", args)
+                    print(f"2 nodes, worker killed: {json.dumps(res['node_kill'])}", file=sys.stderr, flush=True)
             out["clusters"][f"{nodes}-node"] = res
     one, two = out["clusters"]["1-node"], out["clusters"]["2-node"]
     out["ratio_two_to_one"] = {p: round(two[p]["wall_seconds"] / one[p]["wall_seconds"], 3) for p in ("cold", "warm")}

@@ -129,7 +129,7 @@ def test_study_spreads_over_both_nodes(cluster, reference, tmp_path):
 def test_ctrl_c_exit_130_keeps_finished_runs(cluster, reference, tmp_path):
     db = tmp_path / "c.duckdb"
     with study(db, "--address", cluster.address) as proc:
-        wait_for(lambda: _running_on(cluster, 0) or _running_on(cluster, 1), proc, step=0.02)
+        wait_for(lambda: cluster.task_running(0) or cluster.task_running(1), proc, step=0.02)
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=60)
     line = one_line(proc, err, 130)
@@ -138,18 +138,6 @@ def test_ctrl_c_exit_130_keeps_finished_runs(cluster, reference, tmp_path):
         return
     assert "interrupted" in line and "saved" in line, err
     assert set(contents(db)["runs"]) <= set(contents(reference)["runs"])  # whole runs only
-
-
-def _running_on(cluster, i: int) -> bool:
-    """Whether a worker process of node ``i`` is executing a study task (its title is ``ray::_ray_task``)."""
-    for pid in cluster.node_pids(i):
-        try:
-            with open(f"/proc/{pid}/cmdline", "rb") as f:
-                if f.read().startswith(b"ray::_ray_task"):
-                    return True
-        except OSError:
-            pass
-    return False
 
 
 def _driver_started(pid: int) -> bool:
@@ -172,7 +160,7 @@ def _driver_started(pid: int) -> bool:
 def test_worker_node_killed_in_flight_study_completes(cluster, reference, tmp_path):
     db = tmp_path / "k.duckdb"
     with study(db, "--json", "--address", cluster.address) as proc:
-        wait_for(lambda: _running_on(cluster, 1), proc, step=0.02)
+        wait_for(lambda: cluster.task_running(1), proc, step=0.02)
         cluster.kill_node(1)  # the worker node, with its task in flight
         out, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err

@@ -117,6 +117,17 @@ class LocalCluster:
             grown = bool(more)
         return sorted(out)
 
+    def task_running(self, i: int) -> bool:
+        """Whether a worker process of node ``i`` is executing a task (its title is ``ray::_ray_task``)."""
+        for pid in self.node_pids(i):
+            try:
+                with open(f"/proc/{pid}/cmdline", "rb") as f:
+                    if f.read().startswith(b"ray::_ray_task"):
+                        return True
+            except OSError:
+                pass
+        return False
+
     def kill_node(self, i: int):
         """SIGKILL every process of node ``i`` (0: the head, with the GCS), the way a lost machine goes."""
         pids = self.node_pids(i)

@@ -22,7 +22,7 @@ Each side also hashes what its reduced study learned (every episode's reward, en
 policy-iteration count, and the final policies, per configuration): ``same_results`` says
 whether the two sides learned the same, so a speed change that alters a policy shows.
 
-Writes benchmarks/results/speed.json.
+Writes benchmarks/results/speed.json (``--out``: another file).
 """
 
 from __future__ import annotations
@@ -145,6 +145,7 @@ def main(argv=None) -> int:
     ap.add_argument("--configs", type=lambda s: s.split(","), default=["ico", "case4", "case6"])
     ap.add_argument("--episodes", type=int, default=60)
     ap.add_argument("--runs", type=int, default=2)
+    ap.add_argument("--out", type=Path, default=HERE.parent / "results" / "speed.json", help="the result file")
     ap.add_argument("--probe", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.probe:
@@ -179,7 +180,7 @@ def main(argv=None) -> int:
         res["ratio_B_over_A_median"] = med
         res["same_results"] = all(g[side]["study"][c]["results_sha256"] == rounds[0]["A"]["study"][c]["results_sha256"]
                                   for g in rounds for side in sides for c in args.configs)
-    dest = HERE.parent / "results" / "speed.json"
+    dest = args.out
     dest.write_text(json.dumps(res, indent=2) + "\n")
     print(json.dumps(res.get("ratio_B_over_A_median", rounds[-1]["B"]), indent=1))
     print(f"written to {dest}")

@@ -192,7 +192,8 @@ class SparseEvaluation:
         scale = float(np.abs(b).max(initial=0.0)) + 2.0 * vmax
         t0 = time.perf_counter()
         v, steps = gmres_right(a, b, model.v, solve, 0.25 * ACCEPT * scale, kmax)
-        self.step_seconds = (time.perf_counter() - t0) / max(steps, 1)
+        if steps:  # a round that needed no step says nothing of a step's cost
+            self.step_seconds = (time.perf_counter() - t0) / steps
         self.steps += steps
         vmax = float(np.abs(v).max(initial=0.0))
         scale = float(np.abs(b).max(initial=0.0)) + 2.0 * vmax

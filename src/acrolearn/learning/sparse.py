@@ -18,8 +18,9 @@ and bounds the error of its values against the exact solver's from the residual:
 - the later rounds of one policy iteration differ from the round factorised last in the rows
   of a few states (converged within that many steps plus one);
 - the first round after an episode has the same policy on new counts: every row whose
-  policy action was tried in the episode changed a little (measured at 7201 states under the
-  physical actuator: a median of 16 steps, against a factorisation that costs about 25 solves).
+  policy action was tried in the episode changed a little (``python benchmarks/bench_core.py
+  --pi-physical 300``, 7201 states under the physical actuator: about 17 steps a round, where a
+  factorisation costs about 40 solves).
 
 A round may spend at most ``WORTH`` of a factorisation's measured cost in steps; one that does
 not converge within them is evaluated exactly, and factors that failed on newer counts are not

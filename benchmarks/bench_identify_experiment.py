@@ -74,16 +74,26 @@ def _intervals(res: dict) -> dict:
 
 def _write(work: Path, configs: dict, over: dict, ident: dict, target: float, dest: str) -> None:
     """Every finished ``{twin}-s{seed}`` folder's runs (the first of each seed), with intervals."""
+    from acrolearn.provenance import provenance
+
     res: dict[str, list] = {}
+    made_by: dict[str, set] = {}  # the acrolearn commit of each twin's runs (each folder's summary.json)
+    wall: dict[str, float] = {}
     for name in configs:
         seen: dict[int, dict] = {}
         for out in sorted(work.glob(f"{name}-s*")):
             if (out / "summary.json").exists():
+                summ = json.loads((out / "summary.json").read_text())
+                made_by.setdefault(name, set()).add(summ.get("git_commit", "unknown"))
+                wall[name] = wall.get(name, 0.0) + float(summ.get("wall_seconds", 0.0))
                 for r in _per_run(out, target):
                     seen.setdefault(r["seed"], r)
         res[name] = [seen[k] for k in sorted(seen)]
     ok = all(len(v) >= 2 for v in res.values())
-    doc = {"drawn": over, "identified": ident.get("params", ident), "target": target, "runs": res,
+    doc = {**provenance(), "command": "python benchmarks/bench_identify_experiment.py " + " ".join(sys.argv[1:]),
+           "runs_made_by_commit": {k: sorted(v) for k, v in made_by.items()},
+           "wall_seconds_of_runs": wall, "load_average": [round(x, 2) for x in os.getloadavg()],
+           "drawn": over, "identified": ident.get("params", ident), "target": target, "runs": res,
            "intervals": _intervals(res) if ok else None}
     Path(dest).write_text(json.dumps(doc, indent=1, default=float) + "\n")
     print(json.dumps({"runs_per_twin": {k: len(v) for k, v in res.items()}}), flush=True)

@@ -88,7 +88,9 @@ def run_part(labels, runs: int, at: int, after: int, changes, workers: int, ref_
 
 
 def _doc(learners, runs, at, after, workers, ref_runs, load0, t0, prov):
-    return {**prov, "command": " ".join([Path(sys.executable).name, *sys.argv]),
+    # a path outside the checkout is named by its file name only (the record names no machine's folders)
+    args = [Path(a).name if Path(a).is_absolute() else a for a in sys.argv]
+    return {**prov, "command": " ".join([Path(sys.executable).name, *args]),
             "machine": platform.machine(), "cpus": os.cpu_count(), "runs": runs, "reference_runs": ref_runs,
             "at": at, "after": after,
             "workers": workers, "load_average_1min_before": round(load0, 2),

@@ -90,7 +90,8 @@ def _write(work: Path, configs: dict, over: dict, ident: dict, target: float, de
                     seen.setdefault(r["seed"], r)
         res[name] = [seen[k] for k in sorted(seen)]
     ok = all(len(v) >= 2 for v in res.values())
-    doc = {**provenance(), "command": "python benchmarks/bench_identify_experiment.py " + " ".join(sys.argv[1:]),
+    args = [Path(a).name if Path(a).is_absolute() else a for a in sys.argv[1:]]  # no machine's folders
+    doc = {**provenance(), "command": "python benchmarks/bench_identify_experiment.py " + " ".join(args),
            "runs_made_by_commit": {k: sorted(v) for k, v in made_by.items()},
            "wall_seconds_of_runs": wall, "load_average": [round(x, 2) for x in os.getloadavg()],
            "drawn": over, "identified": ident.get("params", ident), "target": target, "runs": res,

@@ -44,6 +44,7 @@ def main():
     report = Path(args.report) if args.report else tmp / "report"
     workers = args.workers or default_workers()
     names = list(list_studies(paper_only=True))
+    load_before = [round(x, 2) for x in os.getloadavg()]
     t0 = time.perf_counter()
     with Store(db) as store:
         pl = plan(store, names, args.actuator, args.runs, _overrides(args.set), workers=workers)
@@ -69,6 +70,7 @@ def main():
         **provenance(),
         "machine": {"cpus": os.cpu_count(), "workers": workers, "python": platform.python_version(),
                     "processor": platform.processor() or platform.machine()},
+        "load_average_before": load_before, "load_average_after": [round(x, 2) for x in os.getloadavg()],
         "actuator": args.actuator, "runs_per_configuration": args.runs, "overrides": args.set,
         "configurations": len(pl.configs), "runs_trained": stats["runs_written"], "runs_done_before": done_before,
         "agent_steps": stats["steps"],

@@ -42,18 +42,21 @@ TRUTH = {"speed_dps": "servo.speed_dps", "accel_limit": "servo.accel_limit", "la
 #: the standard errors compared: the fit's own (the block jackknife over 2 windows) and the alternatives
 SE_METHODS = {"jackknife_2": ("jk", 2), "jackknife_1": ("jk", 1), "jackknife_4": ("jk", 4),
               "newey_west_2": ("hac", 2), "newey_west_andrews": ("hac", None)}
-UNITS_DEG = (0, 4)  # speed and gyro bias are fitted in rad
 
 
-def se_methods(scores, info) -> dict:
-    """Each parameter's standard error by each of :data:`SE_METHODS` (units as the fit's output)."""
-    from acrolearn.rig.identify import PARAMS, hac_cov, jackknife_cov
+def se_methods(f) -> dict:
+    """Each parameter's standard error by each of :data:`SE_METHODS` (units as the fit's output):
+    the five free globals' from their covariance, the mean gyro bias's from it and the fit's
+    bias parts (:func:`acrolearn.rig.identify_errors.bias_se`)."""
+    from acrolearn.rig.identify import PARAMS
+    from acrolearn.rig.identify_errors import FREE_GLOBALS, bias_se, hac_cov, jackknife_cov
 
     out = {}
     for m, (kind, arg) in SE_METHODS.items():
-        cov = jackknife_cov(scores, info, arg) if kind == "jk" else hac_cov(scores, info, arg)
-        se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-        out[m] = {p[0]: float(math.degrees(se[i]) if i in UNITS_DEG else se[i]) for i, p in enumerate(PARAMS)}
+        cov = jackknife_cov(f.scores, f.info, arg) if kind == "jk" else hac_cov(f.scores, f.info, arg)
+        se = dict(zip(FREE_GLOBALS, np.sqrt(np.clip(np.diag(cov), 0.0, None)), strict=True))
+        se[4] = bias_se(f.bias_parts, cov)
+        out[m] = {p[0]: float(math.degrees(se[i]) if i in (0, 4) else se[i]) for i, p in enumerate(PARAMS)}
     return out
 
 
@@ -81,9 +84,10 @@ def one(k: int, seed: int, seconds: float, tmp: Path, keep=None, predict_too: bo
         ok = abs(err) <= (tol * abs(tv) if kind == "rel" else tol)
         rec["params"][name] = {"true": tv, "value": p["value"], "se": p["se"], "err": err,
                                "within_tol": bool(ok), "within_2se": bool(abs(err) <= 2 * p["se"])}
-    rec["se_methods"] = se_methods(f.scores, f.info)
+    rec["se_methods"] = se_methods(f)
     if keep is not None:
-        np.savez(Path(keep) / f"draw-{k}.npz", scores=f.scores, info=f.info)
+        np.savez(Path(keep) / f"draw-{k}.npz", scores=f.scores, info=f.info, bias_own=f.bias_parts[0],
+                 bias_q=f.bias_parts[1])
     if predict_too:
         rec["predict"] = held_out(k, f, truth, over, rs, cfg, seconds, tmp)
     rec["latency_within_tol_of_drawn"] = bool(abs(f.params["latency_s"]["value"] - truth["twin.latency_s"]) <= 0.005)
@@ -109,20 +113,22 @@ def predict_error(log: Path, x6, rs, cfg, lead_s: float = 0.3, ahead_s: float = 
     P = plant_array(cfg.plant_params)
     lead = I.Model(replace(d, w1=d.w0 + n_lead), P, 0.005)
     full = I.Model(d, P, 0.005)
-    x = np.empty(6 + 2 * d.w0.size)
+    x = np.zeros(6 + I.PER_WINDOW * d.w0.size)  # the windows' bias offsets stay 0: one bias, as a rig uses
     x[:6] = x6
     x[4] = d.bias0  # every twin with the bias the held-out run's own still period measured (as a rig re-measures it)
     x6 = x[:6]
-    x[6::2] = d.th_acc[d.w0]
-    x[7::2] = d.gm[d.w0] - x6[4]
-    S = I.jac_sparsity(lead.d, lead.mask, 6)[:, 6:]
+    x[6::I.PER_WINDOW] = d.th_acc[d.w0]
+    x[7::I.PER_WINDOW] = d.gm[d.w0] - x6[4]
+    states = np.zeros(x.size, dtype=bool)
+    states[6::I.PER_WINDOW] = states[7::I.PER_WINDOW] = True
+    S = I.jac_sparsity(lead.d, lead.mask, 6)[:, np.flatnonzero(states)]
 
     def r(z):
         y = x.copy()
-        y[6:] = z
+        y[states] = z
         return lead.residuals(y)
 
-    x[6:] = least_squares(r, x[6:], jac_sparsity=S, method="trf", max_nfev=50).x
+    x[states] = least_squares(r, x[states], jac_sparsity=S, method="trf", max_nfev=50).x
     full.run(x)
     ahead = np.zeros(d.t.size, dtype=bool)
     for a, b in zip(d.w0, d.w1, strict=True):
@@ -191,6 +197,10 @@ def summary(recs: list[dict]) -> dict:
     out["draws"] = len(recs)
     out["fit_seconds_max"] = max(r["fit_s"] for r in recs)
     out["fit_seconds_median"] = float(np.median([r["fit_s"] for r in recs]))
+    cpu = [r["fit_cpu_s"] for r in recs if "fit_cpu_s" in r]
+    if cpu:
+        out["fit_cpu_seconds_median"], out["fit_cpu_seconds_max"] = float(np.median(cpu)), max(cpu)
+    out["log_seconds_max"] = max(r["seconds"] for r in recs)
     if any("predict" in r for r in recs):
         out["predict"] = predict_summary([r["predict"] for r in recs if "predict" in r])
     return out

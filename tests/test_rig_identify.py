@@ -219,7 +219,7 @@ def test_jackknife_standard_errors_cover_a_fit_whose_information_sits_in_few_win
     first parameter is seen in three of 40 windows only: the jackknife's +-2 SE covers the truth
     far more often than the sandwich over windows (which under-covers it), and about 95 % of
     the time for the parameters that every window shows."""
-    from acrolearn.rig.identify import hac_cov, jackknife_cov, window_scores
+    from acrolearn.rig.identify_errors import hac_cov, jackknife_cov, window_scores
 
     rng = np.random.default_rng(7)
     nk, m = 40, 30
@@ -236,9 +236,44 @@ def test_jackknife_standard_errors_cover_a_fit_whose_information_sits_in_few_win
         e = rng.normal(size=nk * m) * np.repeat(rng.uniform(0.5, 2.0, nk), m)
         x = Jp @ e
         th = x[:6]
-        s, info = window_scores(J, e - J @ x, win)
+        s, info = window_scores(J, e - J @ x, win, n_global=6, per_window=2)
         for name, cov in (("jk", jackknife_cov(s, info, 1)), ("nw", hac_cov(s, info, 0))):
             cover[name].append(np.abs(th) <= 2 * np.sqrt(np.diag(cov)))
     jk, nw = np.mean(cover["jk"], axis=0), np.mean(cover["nw"], axis=0)
     assert 0.84 <= jk[0] <= 0.99 and nw[0] < jk[0] - 0.05, (jk, nw)
     assert np.all((jk[1:] > 0.9) & (jk[1:] <= 0.995)), jk
+
+
+def test_standard_errors_cover_a_fit_whose_gyro_bias_walks():
+    """A linear shooting-window problem laid out as the fit's (five globals, then per window two
+    states and a bias offset) under white noise plus a random-walk bias: the jackknife's +-2 SE
+    of the globals and bias_se's of the mean bias (against the walk's mean over the samples, the
+    value a walking bias is reported as) cover about 95 % of the time."""
+    from acrolearn.rig.identify_errors import bias_parts, bias_se, jackknife_cov, window_scores
+
+    rng = np.random.default_rng(11)
+    nk, m = 40, 30
+    win = np.repeat(np.arange(nk), m)
+    t = np.tile(np.linspace(0.0, 1.0, m), nk)
+    G = np.column_stack([rng.normal(size=nk * m) for _ in range(3)] + [np.sin(7 * t + win), t * np.cos(5 * t)])
+    J = np.zeros((nk * m, 5 + 3 * nk))
+    J[:, :5] = G
+    for k in range(nk):
+        rows = win == k
+        J[rows, 5 + 3 * k:7 + 3 * k] = np.column_stack([np.cos(3 * t[rows]), np.sin(3 * t[rows])])
+        J[rows, 7 + 3 * k] = 1.0
+    Jp = np.linalg.pinv(J)
+    cover = []
+    for _ in range(300):
+        walk = np.cumsum(rng.normal(scale=0.15, size=nk * m))
+        e = rng.normal(size=nk * m) + walk
+        x = Jp @ e
+        r = e - J @ x
+        s, info = window_scores(J, r, win)
+        cov = jackknife_cov(s, info)
+        se = np.sqrt(np.diag(cov))
+        b_bar = float(np.mean(x[7::3]))  # every window holds m samples
+        b_se = bias_se(bias_parts(J, r, win), cov)
+        cover.append(np.r_[np.abs(x[:5]) <= 2 * se, abs(b_bar - walk.mean()) <= 2 * b_se])
+    c = np.mean(cover, axis=0)
+    assert np.all((c >= 0.88) & (c <= 0.99)), c

@@ -2,20 +2,21 @@
 
 :func:`fit` takes the sessions of :func:`acrolearn.rig.identify_logs.read_logs`, re-simulates
 the twin's servo and plant under the logged commands (:mod:`.identify_sim`) and minimises,
-with :func:`scipy.optimize.least_squares`, the error of the simulated link-1 rate (plus the
-gyro bias) against the logged gyro rate, over shooting windows of ``window_s`` seconds, each
-with its own initial (theta, theta_d).  The parameters: servo cruise speed and acceleration
-limit, latency, d1, the gyro bias, and the link-1 coefficient
+with :func:`scipy.optimize.least_squares`, the error of the simulated link-1 rate plus the
+gyro bias against the logged gyro rate, over shooting windows of ``window_s`` seconds, each
+with its own initial (theta, theta_d) and its own bias offset beta_k: the gyro's bias walks
+(thermal drift), and one constant over the log would leave the walk in the residuals, correlated
+over the whole log.  The parameters: servo cruise speed and acceleration limit, latency, d1, the
+gyro bias (the mean over the fitted samples of b + beta_k), and the link-1 coefficient
 c = (m1 lc1 + m2 l1 - m2 lc2) g / M11(pi) behind c_exp (the small-swing gravity coefficient
 with the elbow folded, :func:`acrolearn.rig.calibration.model_c`), which the twin realises
-through the flywheel inertia J_SR.  Standard errors come from the delete-a-block jackknife
-over the shooting windows (:func:`jackknife_cov`: blocks of :data:`BLOCK_WINDOWS` neighbouring
-windows, so that residuals correlated within a window or between neighbours, e.g. the gyro
-bias's walk, count once per block), each leave-out estimate one Gauss-Newton step from the
-fit on the Jacobian with the windows' states profiled out; :func:`hac_cov` is the sandwich
-alternative (Newey-West over windows, fixed or Andrews' automatic bandwidth) that
-benchmarks/bench_identify.py compares it with.  A parameter whose standard error exceeds
-:data:`UNDETERMINED` is reported as not determined and keeps its starting value.
+through the flywheel inertia J_SR.  Standard errors (:mod:`acrolearn.rig.identify_errors`):
+for the five others the delete-a-block jackknife over the shooting windows (blocks of
+neighbouring windows, so that residuals correlated between neighbours count once per block),
+each leave-out estimate one Gauss-Newton step from the fit on the Jacobian with the windows'
+own parameters profiled out; for the mean bias its windows' own variances and its sensitivity
+to the others.  A parameter whose standard error exceeds :data:`UNDETERMINED` is reported as
+not determined and keeps its starting value.
 """
 
 from __future__ import annotations
@@ -27,6 +28,15 @@ import numpy as np
 
 from acrolearn.config.errors import ConfigError
 from acrolearn.dynamics.plant import D1, KA, KB, KC, M0, plant_array
+from acrolearn.rig.identify_errors import (
+    FREE_GLOBALS,
+    MIN_WINDOWS,
+    PER_WINDOW,
+    bias_parts,
+    bias_se,
+    jackknife_cov,
+    window_scores,
+)
 from acrolearn.rig.identify_logs import Data, Session, layout
 from acrolearn.rig.identify_sim import elbow_at, servo_pieces, simulate
 
@@ -49,12 +59,15 @@ class Fit:
     cost: float
     series: dict = field(default_factory=dict)  # t, measured, simulated, elbow (for the figures)
     undetermined: list = field(default_factory=list)  # parameters kept at their starting values
-    scores: np.ndarray | None = None  # per window: the profiled score of the six parameters (window_scores)
+    scores: np.ndarray | None = None  # per window: the profiled score of the five FREE_GLOBALS (window_scores)
     info: np.ndarray | None = None  # per window: their profiled information
+    bias_parts: tuple | None = None  # the mean gyro bias's standard error, in parts (bias_parts)
+
 
 
 class Model:
-    """The residual function of the fit: x = (v, a, L, d1, b, c, then theta0, theta_d0 per window)."""
+    """The residual function of the fit: x = (v, a, L, d1, b, c, then theta0, theta_d0 and the bias
+    offset beta per window); the gyro reads theta_d + b + beta_k in window k."""
 
     def __init__(self, d: Data, P: np.ndarray, hmax: float):
         self.d = d
@@ -68,6 +81,7 @@ class Model:
         self.mask = np.zeros(n, dtype=bool)
         for a, b in zip(d.w0, d.w1, strict=True):
             self.mask[a:b] = True
+        self.rows = _window_of_rows(d, self.mask)  # the window of each fitted sample
 
     def plant(self, d1, c):
         P = self.P.copy()
@@ -79,25 +93,29 @@ class Model:
         v, a, L, d1, b, c = x[:6]
         d = self.d
         pieces = servo_pieces(d.tc, d.uc, L, v, a, d.t_first, d.t_end)
-        simulate(self.plant(d1, c), *pieces, d.t, d.w0, d.w1, x[6::2].copy(), x[7::2].copy(), self.hmax,
-                 self.th, self.om, self.thdd)
+        simulate(self.plant(d1, c), *pieces, d.t, d.w0, d.w1, x[6::PER_WINDOW].copy(), x[7::PER_WINDOW].copy(),
+                 self.hmax, self.th, self.om, self.thdd)
         return pieces
+
+    def bias(self, x):
+        """The gyro bias at each fitted sample: b + beta of its window."""
+        return x[4] + x[8::PER_WINDOW][self.rows]
 
     def residuals(self, x):
         self.run(x)
-        return (self.om[self.mask] + x[4]) - self.d.gm[self.mask]
+        return (self.om[self.mask] + self.bias(x)) - self.d.gm[self.mask]
 
 
-def jac_sparsity(d: Data, mask: np.ndarray, n_global: int):
+def jac_sparsity(d: Data, mask: np.ndarray, n_global: int, per_window: int = PER_WINDOW):
     from scipy.sparse import lil_matrix
 
     rows = np.flatnonzero(mask)
     pos = np.full(mask.size, -1)
     pos[rows] = np.arange(rows.size)
-    S = lil_matrix((rows.size, n_global + 2 * d.w0.size), dtype=int)
+    S = lil_matrix((rows.size, n_global + per_window * d.w0.size), dtype=int)
     S[:, :n_global] = 1
     for k, (a, b) in enumerate(zip(d.w0, d.w1, strict=True)):
-        S[pos[a]:pos[b - 1] + 1, n_global + 2 * k:n_global + 2 * k + 2] = 1
+        S[pos[a]:pos[b - 1] + 1, n_global + per_window * k:n_global + per_window * (k + 1)] = 1
     return S
 
 
@@ -106,72 +124,6 @@ def _window_of_rows(d: Data, mask: np.ndarray) -> np.ndarray:
     for j, (a, b) in enumerate(zip(d.w0, d.w1, strict=True)):
         k[a:b] = j
     return k[mask]
-
-
-#: consecutive shooting windows deleted together by the jackknife (neighbours share the gyro bias's walk)
-BLOCK_WINDOWS = 2
-#: the fewest shooting windows a fit takes: two jackknife blocks (one block gives standard errors of 0)
-MIN_WINDOWS = BLOCK_WINDOWS + 1
-
-
-def window_scores(J: np.ndarray, r: np.ndarray, window: np.ndarray, n_global: int = 6):
-    """Per window k: the score s_k = Jt_k' r_k and the information Jt_k' Jt_k of the global
-    parameters, Jt_k the window's global Jacobian columns with its own two state columns
-    projected out (the states profiled away, as the fit's normal equations do)."""
-    nk = int(window.max()) + 1
-    s = np.zeros((nk, n_global))
-    info = np.zeros((nk, n_global, n_global))
-    for k in range(nk):
-        rows = window == k
-        G = J[rows, :n_global]
-        C = J[rows, n_global + 2 * k:n_global + 2 * k + 2]
-        Gt = G - C @ np.linalg.lstsq(C, G, rcond=None)[0]
-        s[k] = Gt.T @ r[rows]
-        info[k] = Gt.T @ Gt
-    return s, info
-
-
-def jackknife_cov(s: np.ndarray, info: np.ndarray, block: int = BLOCK_WINDOWS) -> np.ndarray:
-    """Delete-a-block jackknife over shooting windows (blocks of ``block`` consecutive windows,
-    Kuensch 1989), each leave-out estimate one Gauss-Newton step from the fit,
-    delta_b = (A - A_b)^-1 s_b (A the profiled information, the linearised CR3 estimator):
-    cov = (B-1)/B sum_b (delta_b - mean)(delta_b - mean)'.  A window that carries much of a
-    parameter's information (a servo that reached its cruise speed in a few steps only) moves
-    its leave-out estimate by more than its score alone says: the sandwich misses that."""
-    nk = s.shape[0]
-    groups = np.arange(nk) // block
-    nb = int(groups.max()) + 1
-    A = info.sum(axis=0)
-    deltas = np.zeros((nb, s.shape[1]))
-    for b in range(nb):
-        sel = groups == b
-        deltas[b] = np.linalg.pinv(A - info[sel].sum(axis=0)) @ s[sel].sum(axis=0)
-    dev = deltas - deltas.mean(axis=0)
-    return (nb - 1.0) / nb * dev.T @ dev
-
-
-def hac_cov(s: np.ndarray, info: np.ndarray, lags: float | None = None) -> np.ndarray:
-    """Sandwich A^-1 S A^-1 with S the window scores' Bartlett-weighted (Newey-West) long-run
-    covariance; ``lags`` None: Andrews' (1991) automatic bandwidth from AR(1) fits of the
-    scores (1.1447 (alpha(1) n)^(1/3))."""
-    nk = s.shape[0]
-    if lags is None:
-        num = den = 0.0
-        for z in s.T:
-            rho = float(np.clip(np.dot(z[1:], z[:-1]) / max(np.dot(z[:-1], z[:-1]), 1e-300), -0.97, 0.97))
-            sig2 = float(np.mean((z[1:] - rho * z[:-1]) ** 2)) if nk > 1 else 0.0
-            num += 4 * rho ** 2 * sig2 ** 2 / ((1 - rho) ** 6 * (1 + rho) ** 2)
-            den += sig2 ** 2 / (1 - rho) ** 4
-        lags = 1.1447 * (num / max(den, 1e-300) * nk) ** (1 / 3)
-    S = s.T @ s
-    for lag in range(1, min(nk, int(math.ceil(lags)) + 1)):
-        w = 1.0 - lag / (lags + 1.0)
-        if w <= 0:
-            break
-        C = s[:-lag].T @ s[lag:]
-        S += w * (C + C.T)
-    Ainv = np.linalg.pinv(info.sum(axis=0))
-    return nk / max(1.0, nk - 1.0) * Ainv @ S @ Ainv
 
 
 #: a parameter whose standard error exceeds this (relative to its value for RELATIVE ones) is not
@@ -183,46 +135,51 @@ RELATIVE = ("speed_dps", "accel_limit", "d1", "c")
 #: starting values of c tried, as factors of the settings' c (the best fit of the windows' states wins)
 C_STARTS = (1.0, 0.8, 1.25, 0.7, 1.4)
 
-#: starts tried out of a local minimum (see _escape): (index of speed or acceleration limit, factor)
-SERVO_STARTS = ((0, 1.1), (0, 0.9), (1, 1.1), (1, 0.9), (0, 1.25), (0, 0.8))
+#: starts tried out of a local minimum (see _escape): (index of speed, acceleration limit or latency,
+#: factor); the small steps for the narrow valleys next to the minimum of a fast servo with a low
+#: acceleration limit (one draw ended 2 % off in acceleration and 0.5 ms in latency, at 5x the
+#: cost of the truth)
+SERVO_STARTS = ((0, 1.1), (0, 0.9), (1, 1.1), (1, 0.9), (0, 1.25), (0, 0.8),
+                (1, 1.02), (1, 0.98), (2, 1.015), (2, 0.985))
 
 #: the solver's finite-difference step (relative, scipy's diff_step) and its restarts (see fit)
 DIFF_STEP = 1e-4
 RESTARTS = 4
 
-#: central-difference steps of the Jacobian behind the standard errors: (v, a, L, d1, b, c), window states
+#: central-difference steps of the Jacobian behind the standard errors: (v, a, L, d1, b, c), the windows' own
 JAC_STEPS = (1e-3, 1e-2, 2e-4, 2e-5, 1e-4, 1e-3, 1e-4)
 
 
 def _jacobian(model: Model, x: np.ndarray) -> np.ndarray:
     """The residuals' Jacobian at ``x`` by central differences with steps large enough to step over
     the servo model's branch points (a finite-difference step of the solver's size can land on
-    one and give a column that is meaningless); the windows' states in two sweeps (they are
-    independent)."""
+    one and give a column that is meaningless); the windows' own parameters in one sweep each
+    (they are independent).  The global bias's column (x[4], all ones) is left out."""
     r0 = model.residuals(x)
-    J = np.zeros((r0.size, x.size))
-    for j in range(6):
+    cols = len(FREE_GLOBALS)
+    J = np.zeros((r0.size, x.size - 1))
+    for i, j in enumerate(FREE_GLOBALS):
         h = JAC_STEPS[j] * max(1.0, abs(x[j])) if j in (0, 1, 5) else JAC_STEPS[j]
         xp, xm = x.copy(), x.copy()
         xp[j] += h
         xm[j] -= max(0.0, min(h, x[j] - 0.0)) if j in (2, 3) else h  # latency and d1 stay >= 0
-        J[:, j] = (model.residuals(xp) - model.residuals(xm)) / (xp[j] - xm[j])
-    rows = _window_of_rows(model.d, model.mask)
+        J[:, i] = (model.residuals(xp) - model.residuals(xm)) / (xp[j] - xm[j])
+    rows = model.rows
     h = JAC_STEPS[6]
-    for off in (0, 1):
+    for off in range(PER_WINDOW):
         xp, xm = x.copy(), x.copy()
-        xp[6 + off::2] += h
-        xm[6 + off::2] -= h
+        xp[6 + off::PER_WINDOW] += h
+        xm[6 + off::PER_WINDOW] -= h
         col = (model.residuals(xp) - model.residuals(xm)) / (2 * h)
-        J[np.arange(r0.size), 6 + 2 * rows + off] = col
+        J[np.arange(r0.size), cols + PER_WINDOW * rows + off] = col
     return J
 
 
 def _escape(model, res, states, full, lo, hi):
     """Out of a local minimum of the servo's parameters: a servo that reaches its cruise speed
     in few of the log's steps leaves the fit a valley in speed (and acceleration) with more
-    than one floor.  Each of :data:`SERVO_STARTS` scales the fitted speed or acceleration
-    limit; the windows' states are re-fitted alone under it (cheap); the best start that
+    than one floor.  Each of :data:`SERVO_STARTS` scales the fitted speed, acceleration
+    limit or latency; the windows' own parameters are re-fitted alone under it (cheap); the best start that
     lowers the cost is fitted in full, and kept where the full fit ends lower."""
     for _ in range(2):
         best = None
@@ -262,16 +219,23 @@ def fit(sessions: list[Session], rs, cfg, window_s: float = 2.0, hmax: float = 0
                    math.radians(PARAMS[4][3]), PARAMS[5][3]])
     start = np.clip(start, lo, hi)
     nwin = d.w0.size
-    x0 = np.empty(6 + 2 * nwin)
+    x0 = np.empty(6 + PER_WINDOW * nwin)
     x0[:6] = start
-    x0[6::2] = d.th_acc[d.w0]
-    x0[7::2] = d.gm[d.w0] - start[4]
-    big = np.full(2 * nwin, np.inf)
+    x0[6::PER_WINDOW] = d.th_acc[d.w0]
+    x0[7::PER_WINDOW] = d.gm[d.w0] - start[4]
+    x0[8::PER_WINDOW] = 0.0
+    big = np.full(PER_WINDOW * nwin, np.inf)
     lo_all = np.concatenate([lo, -big])
     hi_all = np.concatenate([hi, big])
-    scale = np.concatenate([[1.0, 50.0, 0.01, 0.001, 0.005, 0.5], np.full(2 * nwin, 0.05)])
+    scale = np.concatenate([[1.0, 50.0, 0.01, 0.001, 0.005, 0.5], np.tile([0.05, 0.05, 0.005], nwin)])
     S = jac_sparsity(d, model.mask, 6)
-    # first the windows' initial states under the starting globals, then everything
+    # the solver moves every parameter but the global bias: b stays at the still period's
+    # estimate while each window's offset beta_k follows the bias's walk; b + the mean offset is
+    # the fitted bias (recentred below)
+    free = np.ones(x0.size, dtype=bool)
+    free[4] = False
+    S_free = S[:, np.flatnonzero(free)]
+    # first the windows' own parameters under the starting globals, then everything
     Sw = S[:, 6:]
 
     def states(xg, nfev):
@@ -281,6 +245,20 @@ def fit(sessions: list[Session], rs, cfg, window_s: float = 2.0, hmax: float = 0
             return model.residuals(x)
 
         return least_squares(r_windows, xg[6:], jac_sparsity=Sw, x_scale=scale[6:], method="trf", max_nfev=nfev)
+
+    def full(xs):
+        def r_free(z):
+            x = xs.copy()
+            x[free] = z
+            return model.residuals(x)
+
+        out = least_squares(r_free, xs[free], jac_sparsity=S_free, bounds=(lo_all[free], hi_all[free]),
+                            x_scale=scale[free], method="trf", max_nfev=200, xtol=1e-10, ftol=1e-10,
+                            diff_step=DIFF_STEP)
+        x = xs.copy()
+        x[free] = out.x
+        out.x = x
+        return out
 
     # c sets link 1's swing frequency: a start 20 % off puts a 2 s window half a swing out of
     # phase, a local minimum; so the starts of c are tried first, on the windows' states alone
@@ -300,24 +278,31 @@ def fit(sessions: list[Session], rs, cfg, window_s: float = 2.0, hmax: float = 0
     # stopped, with a fresh trust region, until the cost no longer falls
     res = None
     for _ in range(RESTARTS):
-        r0 = least_squares(model.residuals, x0, jac_sparsity=S, bounds=(lo_all, hi_all), x_scale=scale,
-                           method="trf", max_nfev=200, xtol=1e-10, ftol=1e-10, diff_step=DIFF_STEP)
+        r0 = full(x0)
         done = res is not None and r0.cost > res.cost * (1.0 - 1e-6)
         if res is None or r0.cost < res.cost:
             res = r0
         if done:
             break
         x0 = res.x
-    res = _escape(model, res, states, lambda z: least_squares(
-        model.residuals, z, jac_sparsity=S, bounds=(lo_all, hi_all), x_scale=scale, method="trf", max_nfev=200,
-        xtol=1e-10, ftol=1e-10, diff_step=DIFF_STEP), lo_all, hi_all)
-    x = res.x
+    res = _escape(model, res, states, full, lo_all, hi_all)
+    x = res.x.copy()
+    # the fitted bias: the mean over the fitted samples (the windows' offsets recentred on it)
+    w = np.bincount(model.rows, minlength=nwin) / model.rows.size
+    shift = float(w @ x[8::PER_WINDOW])
+    x[4] += shift
+    x[8::PER_WINDOW] -= shift
     r = model.residuals(x)
-    scores, info = window_scores(_jacobian(model, x), r, _window_of_rows(d, model.mask))
-    se = np.sqrt(np.clip(np.diag(jackknife_cov(scores, info)), 0.0, None))
+    J = _jacobian(model, x)
+    scores, info = window_scores(J, r, model.rows)
+    cov = jackknife_cov(scores, info)
+    parts = bias_parts(J, r, model.rows)
+    se = np.zeros(6)
+    se[list(FREE_GLOBALS)] = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    se[4] = bias_se(parts, cov)
     pieces = model.run(x)
     out = _result(d, model, cfg, x, se, start, res, pieces)
-    out.scores, out.info = scores, info
+    out.scores, out.info, out.bias_parts = scores, info, parts
     return out
 
 
@@ -352,7 +337,7 @@ def _result(d, model, cfg, x, se, start, res, pieces) -> Fit:
            "learn.set.task.c_exp": float(se[5])}
     m = model.mask
     u, _, _ = elbow_at(*pieces, d.t)
-    series = {"t": d.t[m], "measured": d.gm[m], "simulated": model.om[m] + x[4], "elbow": u[m],
+    series = {"t": d.t[m], "measured": d.gm[m], "simulated": model.om[m] + model.bias(x), "elbow": u[m],
               "w0": d.w0, "w1": d.w1, "t_all": d.t}
     rms = float(np.sqrt(np.mean(res.fun ** 2)))
     return Fit(params=params, settings=settings, se=ses, residual_rms_dps=deg(rms), samples=int(m.sum()),

@@ -142,6 +142,9 @@ def test_decide_writes_results_and_resumes(tmp_path):
     folder = tmp_path / "res" / "simulation-paper"
     last = _check_folder(folder, len(claims_of(load_claims(), simulation=True)))
     assert last["kind"] == "decided" and last["design"]["pilot_runs"] == 3
+    pilot = json.loads((folder / "claims-pilot.json").read_text())
+    # the runs' own stored time, not the call's (1.0 s given): the same when the call is a resumption
+    assert 0 < pilot["run_seconds"] <= last["run_seconds"] and pilot["wall_seconds"] == 1.0
     assert out["companion_runs_written"] == 3  # tiny episodes: the five after-60 companions are one config
     grown = [lab for lab, n in last["runs_per_configuration"].items() if n == 4]
     _, configs = _rows(folder / "configurations.csv")

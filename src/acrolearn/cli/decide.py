@@ -105,7 +105,7 @@ def decide_and_record(args, names: list[str], pilot_summary: dict) -> tuple[int,
     from acrolearn.config.schema import ConfigError
     from acrolearn.experiments.studies import BackendError
     from acrolearn.outputs import OutputError
-    from acrolearn.report.results import results_files, write_results
+    from acrolearn.report.results import results_files, run_seconds, write_results
     from acrolearn.store import StoreInputError, StoreRuntimeError
 
     claims = C.claims_of(C.load_claims(), simulation=True)
@@ -123,7 +123,8 @@ def decide_and_record(args, names: list[str], pilot_summary: dict) -> tuple[int,
             pilot = C.evaluate(claims, claim_data)
             out["pilot"] = C.verdict_counts(pilot)
             files = results_files(args.actuator, "pilot", data, rows, pilot,
-                                  wall_seconds=pilot_summary["wall_seconds"], design=None)
+                                  wall_seconds=pilot_summary["wall_seconds"], design=None,
+                                  run_seconds=run_seconds(store, rows))
             if args.decide:
                 design = stein_runs(pilot, args.runs, args.max_runs)
                 t1 = time.perf_counter()
@@ -134,7 +135,7 @@ def decide_and_record(args, names: list[str], pilot_summary: dict) -> tuple[int,
                           "wall_seconds_stage2": wall}
                 files = results_files(args.actuator, "decided", data, rows, decided,
                                       wall_seconds=pilot_summary["wall_seconds"] + wall, design=design,
-                                      previous=files)
+                                      previous=files, run_seconds=run_seconds(store, rows))
                 out.update(decided=C.verdict_counts(decided), runs_per_configuration=design["runs"],
                            runs_written=stats["runs_written"], wall_seconds_stage2=wall)
         folder = results_folder(args)

@@ -28,7 +28,7 @@ from acrolearn.analysis.curves import final_lc30
 from acrolearn.analysis.intervals import mean_interval
 
 __all__ = ["AFTER_S", "FILES", "SCHEMA", "after_companions", "collect", "claims_commit", "experiment_files",
-           "render_markdown", "render_verdicts", "results_files", "rotation_files", "write_results"]
+           "render_markdown", "render_verdicts", "results_files", "rotation_files", "run_seconds", "write_results"]
 
 AFTER_S = 60.0  # the episode-length claims' variant: the reward after the first 60 s of each episode
 AFTER_STUDY = "episode-length"
@@ -155,13 +155,28 @@ def _clean(o):
 
 
 def results_files(actuator: str, kind: str, data: dict, rows: list[dict], results: list[dict], *,
-                  wall_seconds: float | None, design: dict | None, previous: dict | None = None) -> dict[str, str]:
-    """The files of one results folder (name -> text); ``previous``: files kept from the pilot."""
+                  wall_seconds: float | None, design: dict | None, previous: dict | None = None,
+                  run_seconds: float | None = None) -> dict[str, str]:
+    """The files of one results folder (name -> text); ``previous``: files kept from the pilot.
+    ``wall_seconds``: the calls' own wall time (a resumed call counts only what it ran);
+    ``run_seconds``: the stored wall time of every run judged, summed (:func:`run_seconds`),
+    whichever call made it."""
     files = dict(previous or {})
+    extra = {} if run_seconds is None else {"run_seconds": run_seconds}
     files.update({"runs.csv": _csv(RUN_COLUMNS, rows), "configurations.csv": _csv(CONFIG_COLUMNS, _config_rows(data)),
                   **_claims_files(actuator, kind, {lab: int(d["lc"].shape[0]) for lab, d in data.items()}, results,
-                                  wall_seconds, design)})
+                                  wall_seconds, design, **extra)})
     return files
+
+
+def run_seconds(store, rows: list[dict]) -> float:
+    """The summed wall time [s] the store recorded for the runs of ``rows`` (each run's own, in
+    its worker): what the evidence cost, also when it was made over several resumed calls."""
+    want: dict[str, set] = {}
+    for r in rows:
+        want.setdefault(r["config_id"], set()).add(int(r["run"]))
+    return float(sum(float(x["wall_seconds"] or 0.0) for cid, runs in want.items()
+                     for x in store.runs_table(cid) if int(x["run"]) in runs))
 
 
 def _claims_files(actuator: str, kind: str, runs: dict[str, int], results: list[dict], wall_seconds, design,

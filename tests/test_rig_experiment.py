@@ -29,8 +29,8 @@ SHORT = ["--set", "learn.set.run.episode_seconds=6.0", "--set", "learn.set.task.
 
 def test_presets_load_with_the_papers_state_counts():
     st = load_study()
-    # the paper's eight, then the general learner's ICO_exp_general (tests/test_rig_general.py)
-    assert st.names == list(PAPER_STATES) + ["ICO_exp_general"] and st.runs == 2
+    # the paper's eight, then ICO_exp_general (tests/test_rig_general.py) and ICO_exp_robust (test_rig_robust.py)
+    assert st.names == list(PAPER_STATES) + ["ICO_exp_general", "ICO_exp_robust"] and st.runs == 2
     cfgs = {}
     for n, exp in ((n, st.experiments[n]) for n in PAPER_STATES):
         cfg = experiment_config(exp, experiment_settings(exp))

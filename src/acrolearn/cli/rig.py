@@ -231,7 +231,7 @@ def cmd_learn(args) -> int:
     learn_over = {}
     if args.episodes is not None:
         learn_over["run.episodes"] = args.episodes
-    rs, cfg, dev, rt = _setup(args, learn_over)
+    rs, cfg, dev, rt = _setup(args, learn_over, learns=True)
 
     def line(st):
         if args.json:

@@ -49,12 +49,13 @@ def rig_options() -> list:
 
 
 # ----------------------------------------------------------------------------- setup
-def _setup(args, learn_over=None, check=None):
+def _setup(args, learn_over=None, check=None, learns=False):
     """Settings, training config, devices and runtime of a rig command; ``check(rs)`` refuses bad
-    options that depend on the settings before the devices are opened."""
+    options that depend on the settings before the devices are opened, ``learns``: a training
+    the device cannot run (:func:`acrolearn.rig.runtime.check_learnable`) too."""
     from acrolearn.config.rig import learn_config, load_settings
     from acrolearn.rig.hal.devices import open_devices
-    from acrolearn.rig.runtime import RigRuntime
+    from acrolearn.rig.runtime import RigRuntime, check_learnable
 
     rs = load_settings(args.config, _overrides(args.set))
     if check is not None:
@@ -62,6 +63,8 @@ def _setup(args, learn_over=None, check=None):
     cfg = learn_config(rs, learn_over)
     if args.realtime and args.device != "twin":
         raise ConfigError("--realtime: only for --device twin (the rig always runs in real time)")
+    if learns:
+        check_learnable(cfg, twin=args.device == "twin")
     dev = open_devices(rs, args.device, cfg, realtime=args.realtime)
     try:
         rt = RigRuntime(rs, cfg, dev, out=getattr(args, "out", None), seed=getattr(args, "seed", None),

@@ -76,6 +76,16 @@ __all__ = ["LOG_NAME", "MODEL_NAME", "OverrunError", "RateLoop", "RigInterrupted
            "read_log"]
 
 
+def check_learnable(cfg: Config, twin: bool):
+    """Refuse (ConfigError) a training that the device cannot run: domain randomisation
+    (``learner.random_*``) redraws the plant between episodes, which only the twin can do.
+    A policy learned so runs on a rig as any other does (``rig run``)."""
+    if cfg.learner.randomized and not twin:
+        raise ConfigError("learner.random_*: domain randomisation redraws the plant between episodes, which only "
+                          "the twin can do; use --device twin, or on a rig leave random_m2, random_servo and "
+                          "random_delay_ms at 0 and random_d1_min, random_d1_max at 1")
+
+
 class RigRuntime:
     """ICO_exp (the paper's learner, or the general learner) on an IMU, a servo and a clock (rig or twin)."""
 
@@ -205,10 +215,20 @@ class RigRuntime:
                 "device": "twin" if self.twin is not None else "pi", "rig_settings": self.rs.to_dict(),
                 "learn_config": self.cfg.to_dict()}
 
+    def check_learnable(self):
+        """Refuse a training this device cannot run (:func:`check_learnable`)."""
+        check_learnable(self.cfg, twin=self.twin is not None)
+
     def learn(self, episodes: int | None = None, on_episode=None) -> list[dict]:
-        """Run (or resume) the learning: episodes until ``episodes`` (default run.episodes) are done."""
+        """Run (or resume) the learning: episodes until ``episodes`` (default run.episodes) are done.
+
+        With ``learner.random_*`` on (the twin only), each episode runs on its own draw of the
+        twin's plant and servo (:meth:`acrolearn.rig.twin.Twin.randomize`), logged in its record
+        as ``twin_*``; the twin is back at its settings' plant when the learning ends."""
         if self.out is None:
             raise ValueError("learn needs an output folder")
+        self.check_learnable()
+        randomized = self.cfg.learner.randomized
         total = self.cfg.run.episodes if episodes is None else int(episodes)
         results = []
         model, done = self.load()  # before anything is appended: a model that cannot be read is refused
@@ -225,7 +245,13 @@ class RigRuntime:
             for k in range(done + 1, total + 1):
                 self.current_episode = k
                 rng = np.random.default_rng([self.seed, k])
-                st = self.episode(k, model, rng)
+                drawn = self.twin.randomize(self.seed, k) if randomized else {}
+                try:
+                    st = self.episode(k, model, rng)
+                finally:
+                    if randomized:
+                        self.twin.redraw(None)  # the brake and the safe stop on the settings' plant
+                st.update(drawn)
                 log_s, log_a, log_s2, log_r = st.pop("log")
                 n_tr = st.pop("transitions", st["n"])
                 restart = self.cfg.task.terminal_model == "restart"

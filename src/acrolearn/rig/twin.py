@@ -18,18 +18,32 @@ hardware*, converts it to an angle with the servo map, and applies it after
 come from :meth:`Twin.sensor_state` (the plant advanced to the read's time).  Time is the
 clock's: a :class:`~acrolearn.rig.hal.devices.SimClock` runs as fast as the CPU allows, a
 monotonic clock in real time.
+
+Domain randomisation (``learner.random_*``, the robust learner of docs/general-learner.md):
+the twin, unlike a rig, can change its plant between episodes.  :func:`episode_draw` draws one
+training episode's plant and servo from the learn config's ranges, in the order and with the
+laws of :mod:`acrolearn.learning.domain` (m2 x U(1 - r, 1 + r), d1 x U(min, max), the servo's
+speed and acceleration limit x U(1 - r, 1 + r), and a delay); :meth:`Twin.redraw` puts it in
+place.  Two differences from the simulated training: the delay is not whole control steps
+but any time in [random_delay_min_ms, random_delay_ms], added to ``twin.latency_s``; and the
+rig plant's link 2 (rod m_r, tip mass m_p) takes the m2 factor on both masses, so that its
+centre of mass stays where it is and J2 scales with m2, as the simulation plant's does.  The
+runtime's reward and energy are the rig's (scaled energy, c_exp): a rig does not know which
+plant it has.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
+from dataclasses import dataclass
 
 import numpy as np
 
 from acrolearn._jit import njit
-from acrolearn.dynamics.actuators import UMAX, UMIN, actuator_step
-from acrolearn.dynamics.plant import elbow_torque
+from acrolearn.dynamics.actuators import UMAX, UMIN, actuator_array, actuator_step
+from acrolearn.dynamics.plant import elbow_torque, plant_array
+from acrolearn.learning.domain import DOMAIN_STREAM
 from acrolearn.mdp.grid import wrap_angle
 from acrolearn.rig.estimation import wrap_pi
 from acrolearn.rig.fakes import FakeMPU6050Bus, fake_servo_backend
@@ -49,6 +63,47 @@ def physics_config(rs, cfg):
         "actuator.angle_step_deg": rs.servo.speed_dps * dt,
         "actuator.accel_limit": rs.servo.accel_limit,
     })
+
+
+@dataclass(frozen=True)
+class TwinDraw:
+    """One training episode's twin: factors of m2, d1 and the servo's speed (rate and acceleration
+    limits), and the actuation delay [s] added to ``twin.latency_s``."""
+
+    m2_scale: float
+    d1_scale: float
+    servo_scale: float
+    delay_s: float
+
+    def record(self) -> dict:
+        """The draw as the episode's log record holds it (``twin_*``: the twin's truth, not a rig's)."""
+        return {"twin_m2_scale": self.m2_scale, "twin_d1_scale": self.d1_scale,
+                "twin_servo_scale": self.servo_scale, "twin_delay_ms": self.delay_s * 1000.0}
+
+
+def episode_draw(cfg, seed: int, episode: int) -> TwinDraw:
+    """Episode ``episode``'s draw for a run of exploration seed ``seed``, from ``cfg.learner``'s
+    ranges: its own generator ``(seed, episode, DOMAIN_STREAM)``, so that a resumed run draws
+    what one run in one go draws, and the run's exploration stream is untouched."""
+    le = cfg.learner
+    rng = np.random.default_rng([int(seed), int(episode), DOMAIN_STREAM])
+    m2 = 1.0 + le.random_m2 * (2.0 * rng.random() - 1.0)
+    d1 = float(rng.uniform(le.random_d1_min, le.random_d1_max))
+    servo = 1.0 + le.random_servo * (2.0 * rng.random() - 1.0)
+    delay = float(rng.uniform(le.random_delay_min_ms, le.random_delay_ms)) / 1000.0
+    return TwinDraw(m2, d1, servo, delay)
+
+
+def plant_overrides(cfg, m2_scale: float, d1_scale: float) -> dict:
+    """``--set`` overrides that scale the plant's m2 and d1: a rig plant's link 2 is the rod m_r
+    and the tip mass m_p, both scaled (lc2 stays, J2 scales with m2)."""
+    p = cfg.plant
+    over = {"plant.d1": p.d1 * d1_scale}
+    if getattr(p, "kind", "") == "rig":
+        over.update({"plant.m_r": p.m_r * m2_scale, "plant.m_p": p.m_p * m2_scale})
+    else:
+        over["plant.m2"] = p.m2 * m2_scale
+    return over
 
 
 @njit
@@ -73,6 +128,8 @@ class Twin:
         self.pcfg = physics_config(rs, cfg)
         self.plant = Plant(self.pcfg)
         self.dt = self.plant.dt
+        self.extra_latency = 0.0  # s, a randomised episode's delay (redraw)
+        self.draw: TwinDraw | None = None
         backend, self.probe = fake_servo_backend(rs.servo, rs.twin.servo_backend, tmpdir)
         self.servo = Servo(backend, rs.servo)
         self.bus = FakeMPU6050Bus(self.sensor_state, rs.imu, rs.twin, clock=clock.now,
@@ -95,10 +152,29 @@ class Twin:
         self.work_t = 0.0
         self.held = False  # True: a hand holds link 1 still (time passes, the plant does not move)
 
+    def redraw(self, draw: TwinDraw | None):
+        """From now on, the plant and servo of ``draw`` (None: the settings' own); the state is kept."""
+        cfg = self.cfg
+        if draw is not None:
+            cfg = cfg.with_overrides(plant_overrides(cfg, draw.m2_scale, draw.d1_scale))
+        pcfg = physics_config(self.rs, cfg)
+        if draw is not None:
+            pcfg = pcfg.with_overrides({"actuator.servo_speed": pcfg.actuator.servo_speed * draw.servo_scale})
+        self.plant.P = plant_array(pcfg.plant_params)
+        self.plant.A = actuator_array(pcfg.actuator, pcfg.run.dt, pcfg.run.substeps)
+        self.extra_latency = 0.0 if draw is None else draw.delay_s
+        self.draw = draw
+
+    def randomize(self, seed: int, episode: int) -> dict:
+        """Episode ``episode``'s draw (:func:`episode_draw`) put in place; returns its log record."""
+        draw = episode_draw(self.cfg, seed, episode)
+        self.redraw(draw)
+        return draw.record()
+
     # -- physics -----------------------------------------------------------------------
     def advance_to(self, t: float):
         """Step the plant while a whole physics step fits before ``t``."""
-        lat = self.rs.twin.latency_s
+        lat = self.rs.twin.latency_s + self.extra_latency
         while self.t + self.dt <= t + 1e-9:
             p = self.probe()
             if p is not None and p != self.seen:

@@ -141,7 +141,8 @@ def main(argv=None) -> int:
                                       strict=True)) for c in conds},
            "seeds_per_run": a.seeds, "episode_seconds": 40.0, "wall_seconds": round(time.perf_counter() - t0, 1),
            "cpu_seconds": round(sum(r["cpu_seconds"] for r in rows), 1), "workers": a.workers,
-           "load_before": load0, "load_after": list(os.getloadavg()), "summary": summarize(rows), "rows": rows}
+           "load_before": load0, "load_after": list(os.getloadavg()), "summary": summarize(rows),
+           "rows": [{k: (round(v, 6) if isinstance(v, float) else v) for k, v in r.items()} for r in rows]}
     a.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = a.out.with_suffix(".tmp")
     tmp.write_text(json.dumps(res, indent=1) + "\n")

@@ -46,7 +46,6 @@ FULL_RUNS = 10
 # the fixed-size parts in full (the defaults `reproduce all` uses) and in --reduced
 SMC_FULL = {"runs": 3, "starts": 5, "seconds": 300.0}
 SMC_REDUCED = {"runs": 1, "starts": 1, "seconds": 60.0}
-ROBUSTNESS_FULL = {"seeds": 3, "seconds": 600.0}
 ROBUSTNESS_REDUCED = {"seeds": 1, "seconds": 120.0}
 EXPERIMENT_EPISODES = 100  # episodes per twin run, every preset of the experimental study
 EXPERIMENT_REDUCED = {"episodes": 20}
@@ -65,12 +64,21 @@ def part_name(argv: list[str], ns) -> str:
     return name
 
 
+def _robustness_full() -> dict:
+    """The robustness sweep in full: `acrolearn robustness`'s default, read from the command, so that a
+    full run's share is 1 (a grown default shows against the budget instead of scaling it)."""
+    from acrolearn.cli.control import SWEEP_DEFAULTS
+
+    return {"seeds": SWEEP_DEFAULTS["seeds"], "seconds": SWEEP_DEFAULTS["seconds"]}
+
+
 def _share(part: str, runs: int, ns) -> float:
     """The part's work as a share of the full run's (1.0 for the report)."""
     if part == "smc":
         return (ns.runs * ns.starts * ns.seconds) / (SMC_FULL["runs"] * SMC_FULL["starts"] * SMC_FULL["seconds"])
     if part == "robustness":
-        return (ns.seeds * ns.seconds) / (ROBUSTNESS_FULL["seeds"] * ROBUSTNESS_FULL["seconds"])
+        full = _robustness_full()
+        return (ns.seeds * ns.seconds) / (full["seeds"] * full["seconds"])
     if part == "report":
         return 1.0
     if part == "experiment":

@@ -12,6 +12,7 @@ import re
 import shlex
 import subprocess
 import sys
+import sysconfig
 import tarfile
 import tomllib
 import zipfile
@@ -120,9 +121,15 @@ def test_installed_wheel_in_another_repository_records_acrolearn_commit(built, t
     _git("commit", "-q", "-m", "user's commit", cwd=user)
     user_head = _git("rev-parse", "HEAD", cwd=user)
     venv = user / ".venv"
-    # numpy, numba, duckdb, ... come from the machine's site-packages; acrolearn from the wheel
-    _run([sys.executable, "-m", "venv", "--without-pip", "--system-site-packages", str(venv)], env=_env())
+    # numpy, numba, duckdb, ... come from the site-packages of the Python that runs the tests (a
+    # venv's too: --system-site-packages would give the base interpreter's, which may lack them),
+    # as a plain path after the new venv's own, so that acrolearn comes from the wheel; an
+    # editable acrolearn there is not seen (its .pth files are not processed from a path line)
+    _run([sys.executable, "-m", "venv", "--without-pip", str(venv)], env=_env())
     py = venv / "bin" / "python"
+    site = Path(_run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"], env=_env()).strip())
+    here = [sysconfig.get_paths()[k] for k in ("purelib", "platlib")]
+    (site / "acrolearn-test-deps.pth").write_text("\n".join(dict.fromkeys(here)) + "\n")
     _run([sys.executable, "-m", "pip", "--python", str(py), "install", "--quiet", "--no-deps", "--no-index",
           str(built["wheel"])], env=_env())
 

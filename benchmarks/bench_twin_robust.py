@@ -104,6 +104,13 @@ def summarize(rows: list[dict]) -> dict:
     return out
 
 
+def dumps(res: dict) -> str:
+    """The result as JSON, indented, with each of its rows on one line (the file stays small)."""
+    head = json.dumps({k: v for k, v in res.items() if k != "rows"}, indent=1)
+    rows = ",\n  ".join(json.dumps(r) for r in res["rows"])
+    return head[:-2] + ',\n "rows": [\n  ' + rows + "\n ]\n}\n"
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("exp", type=Path, help="a `reproduce experiment --out` folder")
@@ -145,7 +152,7 @@ def main(argv=None) -> int:
            "rows": [{k: (round(v, 6) if isinstance(v, float) else v) for k, v in r.items()} for r in rows]}
     a.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = a.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(res, indent=1) + "\n")
+    tmp.write_text(dumps(res))
     os.replace(tmp, a.out)
     def num(x):
         return "-" if x is None else f"{x:.2f}"

@@ -17,6 +17,16 @@ written as JSON (benchmarks/results/robust-tradeoff.json) and printed as a Markd
 
     python benchmarks/bench_robust.py tradeoff --out benchmarks/results/robust-tradeoff.json \
         SWEEP.json [SWEEP.json ...]
+
+``cost``: where the default sweep's time goes (`acrolearn robustness`, `reproduce all`'s
+robustness step). The CPU time of one evaluation episode of ``--seconds`` (default the sweep's
+600 s) per controller of the default set, at the nominal plant and under ``imu`` at 1x (the
+rig's estimator in the loop). It also times the training of each learner at ``--train-episodes``
+(default 5; the default sweep trains them at their presets' 300). It writes the counts of the
+default sweep's episodes and the estimate they give to ``--out`` (default
+benchmarks/results/robust-cost.json).
+
+    python benchmarks/bench_robust.py cost
 """
 
 from __future__ import annotations
@@ -149,6 +159,52 @@ def tradeoff(args):
             json.dump({**provenance(), "rows": rows}, f, indent=1)
 
 
+def cost(args):
+    """The CPU time of one evaluation episode per controller and sensing, and of each training."""
+    from acrolearn.cli.control import SWEEP_DEFAULTS
+    from acrolearn.config.presets import load_preset
+    from acrolearn.experiments.robustness import LEARNERS, OBSERVED, PERTURBATIONS, _job, _policies, default_controllers
+    from acrolearn.experiments.scoring import START_SET_DEG
+    from acrolearn.learning.train import train
+    from acrolearn.provenance import provenance
+    from acrolearn.rig.observer import TwinImu
+
+    load0 = [round(x, 2) for x in os.getloadavg()]
+    training = {}
+    for label, preset in LEARNERS:
+        cfg = load_preset(preset, {"run.runs": 1, "run.episodes": args.train_episodes})
+        t = time.process_time()
+        train(cfg, workers=1)
+        training[label] = {"episodes": args.train_episodes, "cpu_seconds": round(time.process_time() - t, 2)}
+    ctrls = default_controllers(train_runs=1, overrides={"run.episodes": args.train_episodes}, workers=1)
+    starts = len(START_SET_DEG) + SWEEP_DEFAULTS["seeds"]
+    levels = {p: len(v[2]) for p, v in PERTURBATIONS.items()}
+    observed = sum(1 for p in OBSERVED for lev in PERTURBATIONS[p][2] if lev != 0.0)
+    per = {}
+    for label, (kind, params, cfg) in ctrls.items():
+        par = _policies(kind, params)[0]
+        row = {}
+        for name, pert, lev, obs in (("nominal", "m2", 0.0, None), ("imu 1x", "imu", 1.0, TwinImu())):
+            t = time.process_time()
+            _job((kind, par, cfg.to_toml(), pert, lev, 0, 0.1, args.seconds, args.seconds / 2, obs))
+            row[name] = round(time.process_time() - t, 3)
+        per[label] = row
+        print(f"{label:45s} nominal {row['nominal']:.3f} s  imu 1x {row['imu 1x']:.3f} s CPU per {args.seconds:g} s")
+    n_plain = (sum(levels.values()) - observed) * starts
+    est = sum(n_plain * r["nominal"] + observed * starts * r["imu 1x"] for r in per.values())
+    out = {**provenance(), "command": "python benchmarks/bench_robust.py cost", "seconds": args.seconds,
+           "load_before": load0, "load_after": [round(x, 2) for x in os.getloadavg()],
+           "training_cpu_seconds": training, "episode_cpu_seconds": per,
+           "default_sweep": {"controllers": len(ctrls), "starts": starts, "levels": levels,
+                             "episodes": len(ctrls) * starts * sum(levels.values()),
+                             "episodes_through_the_estimator": len(ctrls) * starts * observed,
+                             "evaluation_cpu_seconds_estimate": round(est, 1)}}
+    print(json.dumps(out["default_sweep"]))
+    with open(args.out, "w") as fh:
+        json.dump(out, fh, indent=1)
+        fh.write("\n")
+
+
 def main():
     ap = argparse.ArgumentParser()
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -168,9 +224,15 @@ def main():
     tr = sub.add_parser("tradeoff")
     tr.add_argument("sweeps", nargs="+", help="SWEEP.json written by sweep --out")
     tr.add_argument("--out")
+    co = sub.add_parser("cost")
+    co.add_argument("--seconds", type=float, default=600.0)
+    co.add_argument("--train-episodes", type=int, default=5)
+    co.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "robust-cost.json"))
     args = ap.parse_args()
     print(f"load {os.getloadavg()}")
-    if args.cmd == "starts":
+    if args.cmd == "cost":
+        cost(args)
+    elif args.cmd == "starts":
         starts(args.folders, args.random_starts, args.workers)
     elif args.cmd == "tradeoff":
         tradeoff(args)

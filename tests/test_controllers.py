@@ -208,3 +208,39 @@ def test_tune_levels_bad_input_is_one_line_exit_2(capsys):
 
     assert _levels("1.0") == (1.0,) and _levels("0.75,1.2") == (0.75, 1.2)
     assert _levels("1e-9,1.999") == (1e-9, 1.999)
+
+
+def _smc_command_on_numpy_scalars(ctrl, obs):
+    """The SMC's step as it was written before its candidates became Python floats (numpy
+    scalars, the orbit point converted in the loop): the reference for the faster one."""
+    from acrolearn.control.orbit import wrap_pi
+    from acrolearn.dynamics.actuators import actuator_step
+
+    s = ctrl.surface(obs.t, obs.theta, obs.theta_d)
+    sat = max(-1.0, min(1.0, s / ctrl.phi))
+    want = s - ctrl.dt * (ctrl.q * s + ctrl.eta * sat)
+    th_d1, om_d1 = target_trajectory(np.asarray(obs.t + ctrl.dt + ctrl.t0), ctrl.H, ctrl.alpha)
+    best, best_c = math.inf, obs.u
+    for f in np.linspace(-1.0, 1.0, max(int(ctrl.n_candidates), 2)):
+        c = obs.u + f * ctrl.step
+        th, om, u, w, st, ct = actuator_step(obs.theta, obs.theta_d, obs.u, obs.u_d, c, ctrl.plant.P, ctrl.plant.A)
+        s1 = (om - float(om_d1)) + ctrl.lam * wrap_pi(th - float(th_d1))
+        err = abs(s1 - want)
+        if err < best - 1e-15:
+            best, best_c = err, c
+    return best_c
+
+
+@pytest.mark.parametrize("actuator", ["paper", "physical"])
+def test_smc_step_on_python_floats_picks_the_same_setpoint_bit_for_bit(actuator):
+    cfg = load_preset("ico", {"actuator.model": actuator})
+    ctrl = SlidingMode(**load_gains(actuator)["smc"])
+    plant = Plant(cfg)
+    plant.reset(0.3, 0.0)
+    ctrl.reset(plant)
+    rng = np.random.default_rng(7)
+    for _ in range(300):  # along a closed loop, with a random setpoint now and then to leave the orbit
+        obs = plant.observe()
+        c = ctrl.command(obs)
+        assert c == _smc_command_on_numpy_scalars(ctrl, obs)
+        plant.step(c if rng.random() > 0.2 else obs.u + rng.uniform(-1, 1) * ctrl.step)

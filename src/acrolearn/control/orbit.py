@@ -32,7 +32,8 @@ def target_trajectory(t, H: float, alpha: float):
     """
     from scipy.special import ellipj
 
-    t = np.asarray(t, dtype=float)
+    if not isinstance(t, float):  # a float (the controller's every step) is taken as it is: the same values
+        t = np.asarray(t, dtype=float)
     k = math.sqrt(H / (2.0 * alpha))
     w = math.sqrt(alpha)
     if k < 1.0:

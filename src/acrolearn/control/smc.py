@@ -46,7 +46,9 @@ class SlidingMode(Controller):
         self.step = float(plant.A[STEP])
         obs = plant.observe()
         self.t0 = orbit_time(obs.theta, obs.theta_d, self.H, self.alpha) - obs.t
-        self.frac = np.linspace(-1.0, 1.0, max(int(self.n_candidates), 2))
+        # Python floats: the candidates' arithmetic below is the same double operations as with
+        # numpy scalars, without their per-operation cost (every step runs it n_candidates times)
+        self.frac = np.linspace(-1.0, 1.0, max(int(self.n_candidates), 2)).tolist()
 
     def surface(self, t, theta, theta_d):
         th_d, om_d = target_trajectory(t + self.t0, self.H, self.alpha)
@@ -57,12 +59,14 @@ class SlidingMode(Controller):
         sat = max(-1.0, min(1.0, s / self.phi))
         want = s - self.dt * (self.q * s + self.eta * sat)
         th_d1, om_d1 = target_trajectory(obs.t + self.dt + self.t0, self.H, self.alpha)
+        th_d1, om_d1 = float(th_d1), float(om_d1)
         P, A = self.plant.P, self.plant.A
-        best, best_c = math.inf, obs.u
+        theta, theta_d, u0, u_d, step, lam = obs.theta, obs.theta_d, obs.u, obs.u_d, self.step, self.lam
+        best, best_c = math.inf, u0
         for f in self.frac:
-            c = obs.u + f * self.step
-            th, om, u, w, st, ct = actuator_step(obs.theta, obs.theta_d, obs.u, obs.u_d, c, P, A)
-            s1 = (om - float(om_d1)) + self.lam * wrap_pi(th - float(th_d1))
+            c = u0 + f * step
+            th, om, u, w, st, ct = actuator_step(theta, theta_d, u0, u_d, c, P, A)
+            s1 = (om - om_d1) + lam * wrap_pi(th - th_d1)
             err = abs(s1 - want)
             if err < best - 1e-15:
                 best, best_c = err, c

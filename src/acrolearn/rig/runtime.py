@@ -215,10 +215,6 @@ class RigRuntime:
                 "device": "twin" if self.twin is not None else "pi", "rig_settings": self.rs.to_dict(),
                 "learn_config": self.cfg.to_dict()}
 
-    def check_learnable(self):
-        """Refuse a training this device cannot run (:func:`check_learnable`)."""
-        check_learnable(self.cfg, twin=self.twin is not None)
-
     def learn(self, episodes: int | None = None, on_episode=None) -> list[dict]:
         """Run (or resume) the learning: episodes until ``episodes`` (default run.episodes) are done.
 
@@ -227,7 +223,7 @@ class RigRuntime:
         as ``twin_*``; the twin is back at its settings' plant when the learning ends."""
         if self.out is None:
             raise ValueError("learn needs an output folder")
-        self.check_learnable()
+        check_learnable(self.cfg, twin=self.twin is not None)
         randomized = self.cfg.learner.randomized
         total = self.cfg.run.episodes if episodes is None else int(episodes)
         results = []

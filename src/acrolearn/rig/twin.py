@@ -129,7 +129,7 @@ class Twin:
         self.plant = Plant(self.pcfg)
         self.dt = self.plant.dt
         self.extra_latency = 0.0  # s, a randomised episode's delay (redraw)
-        self.draw: TwinDraw | None = None
+        self.nominal = (self.plant.P.copy(), self.plant.A.copy())  # the settings' own plant and servo
         backend, self.probe = fake_servo_backend(rs.servo, rs.twin.servo_backend, tmpdir)
         self.servo = Servo(backend, rs.servo)
         self.bus = FakeMPU6050Bus(self.sensor_state, rs.imu, rs.twin, clock=clock.now,
@@ -154,16 +154,16 @@ class Twin:
 
     def redraw(self, draw: TwinDraw | None):
         """From now on, the plant and servo of ``draw`` (None: the settings' own); the state is kept."""
-        cfg = self.cfg
-        if draw is not None:
-            cfg = cfg.with_overrides(plant_overrides(cfg, draw.m2_scale, draw.d1_scale))
+        if draw is None:
+            self.plant.P, self.plant.A = (a.copy() for a in self.nominal)
+            self.extra_latency = 0.0
+            return
+        cfg = self.cfg.with_overrides(plant_overrides(self.cfg, draw.m2_scale, draw.d1_scale))
         pcfg = physics_config(self.rs, cfg)
-        if draw is not None:
-            pcfg = pcfg.with_overrides({"actuator.servo_speed": pcfg.actuator.servo_speed * draw.servo_scale})
+        pcfg = pcfg.with_overrides({"actuator.servo_speed": pcfg.actuator.servo_speed * draw.servo_scale})
         self.plant.P = plant_array(pcfg.plant_params)
         self.plant.A = actuator_array(pcfg.actuator, pcfg.run.dt, pcfg.run.substeps)
-        self.extra_latency = 0.0 if draw is None else draw.delay_s
-        self.draw = draw
+        self.extra_latency = draw.delay_s
 
     def randomize(self, seed: int, episode: int) -> dict:
         """Episode ``episode``'s draw (:func:`episode_draw`) put in place; returns its log record."""

@@ -26,6 +26,7 @@ from acrolearn.control import (
     simulate,
     target_trajectory,
 )
+from acrolearn.control.smc import best_setpoint
 from acrolearn.sim.closedloop import Plant
 
 ALPHA = 9.81 / 4.0
@@ -216,7 +217,8 @@ def _smc_command_on_numpy_scalars(ctrl, obs):
     from acrolearn.control.orbit import wrap_pi
     from acrolearn.dynamics.actuators import actuator_step
 
-    s = ctrl.surface(obs.t, obs.theta, obs.theta_d)
+    th_d, om_d = target_trajectory(np.asarray(obs.t + ctrl.t0), ctrl.H, ctrl.alpha)  # not the cached orbit point
+    s = (obs.theta_d - float(om_d)) + ctrl.lam * wrap_pi(obs.theta - float(th_d))
     sat = max(-1.0, min(1.0, s / ctrl.phi))
     want = s - ctrl.dt * (ctrl.q * s + ctrl.eta * sat)
     th_d1, om_d1 = target_trajectory(np.asarray(obs.t + ctrl.dt + ctrl.t0), ctrl.H, ctrl.alpha)
@@ -232,7 +234,9 @@ def _smc_command_on_numpy_scalars(ctrl, obs):
 
 
 @pytest.mark.parametrize("actuator", ["paper", "physical"])
-def test_smc_step_on_python_floats_picks_the_same_setpoint_bit_for_bit(actuator):
+def test_smc_compiled_candidate_search_picks_the_same_setpoint_bit_for_bit(actuator):
+    """The compiled candidate search (one call per step), its plain-Python path and the loop over
+    numpy scalars it replaced give the same setpoint along a closed loop, in every bit."""
     cfg = load_preset("ico", {"actuator.model": actuator})
     ctrl = SlidingMode(**load_gains(actuator)["smc"])
     plant = Plant(cfg)
@@ -243,4 +247,10 @@ def test_smc_step_on_python_floats_picks_the_same_setpoint_bit_for_bit(actuator)
         obs = plant.observe()
         c = ctrl.command(obs)
         assert c == _smc_command_on_numpy_scalars(ctrl, obs)
+        s = ctrl.surface(obs.t, obs.theta, obs.theta_d)
+        want = s - ctrl.dt * (ctrl.q * s + ctrl.eta * max(-1.0, min(1.0, s / ctrl.phi)))
+        th_d1, om_d1 = target_trajectory(obs.t + ctrl.dt + ctrl.t0, ctrl.H, ctrl.alpha)
+        args = (obs.theta, obs.theta_d, obs.u, obs.u_d, ctrl.step, ctrl.frac, float(th_d1), float(om_d1), want,
+                ctrl.lam, plant.P, plant.A)
+        assert best_setpoint.py_func(*args) == c == best_setpoint(*args)
         plant.step(c if rng.random() > 0.2 else obs.u + rng.uniform(-1, 1) * ctrl.step)

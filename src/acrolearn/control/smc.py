@@ -10,10 +10,34 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from acrolearn._jit import njit
 from acrolearn.control.base import Controller
 from acrolearn.control.orbit import orbit_time, target_trajectory, wrap_pi
 from acrolearn.dynamics.actuators import STEP, actuator_step
+from acrolearn.mdp.grid import TWO_PI
 from acrolearn.sim.closedloop import Observation, Plant
+
+
+@njit
+def best_setpoint(theta, theta_d, u0, u_d, step, frac, th_d1, om_d1, want, lam, P, A):
+    """The candidate setpoint u0 + f * step (f in ``frac``) whose one-step prediction
+    (:func:`acrolearn.dynamics.actuators.actuator_step`) gives the sliding variable
+    s1 = (theta_dot - om_d1) + lam * wrap(theta - th_d1) closest to ``want``; the first of equals.
+
+    One compiled call per control step instead of one per candidate: the same double
+    operations as the loop in Python (tests compare the two bit for bit).
+    """
+    best = math.inf
+    best_c = u0
+    for i in range(frac.shape[0]):
+        c = u0 + frac[i] * step
+        th, om, u, w, st, ct = actuator_step(theta, theta_d, u0, u_d, c, P, A)
+        s1 = (om - om_d1) + lam * ((th - th_d1 + math.pi) % TWO_PI - math.pi)
+        err = abs(s1 - want)
+        if err < best - 1e-15:
+            best = err
+            best_c = c
+    return best_c
 
 
 @dataclass
@@ -46,28 +70,25 @@ class SlidingMode(Controller):
         self.step = float(plant.A[STEP])
         obs = plant.observe()
         self.t0 = orbit_time(obs.theta, obs.theta_d, self.H, self.alpha) - obs.t
-        # Python floats: the candidates' arithmetic below is the same double operations as with
-        # numpy scalars, without their per-operation cost (every step runs it n_candidates times)
-        self.frac = np.linspace(-1.0, 1.0, max(int(self.n_candidates), 2)).tolist()
+        self.frac = np.linspace(-1.0, 1.0, max(int(self.n_candidates), 2))
+        self._orbit_at = (math.nan, 0.0, 0.0)  # (time on the orbit, theta_d, theta_dot_d): the last point asked for
+
+    def _orbit(self, t: float) -> tuple[float, float]:
+        """The target orbit's point at orbit time ``t``; a step's prediction target is the next
+        step's surface point (the same float time), so each point is computed once."""
+        if t != self._orbit_at[0]:
+            th, om = target_trajectory(t, self.H, self.alpha)
+            self._orbit_at = (t, float(th), float(om))
+        return self._orbit_at[1], self._orbit_at[2]
 
     def surface(self, t, theta, theta_d):
-        th_d, om_d = target_trajectory(t + self.t0, self.H, self.alpha)
-        return (theta_d - float(om_d)) + self.lam * wrap_pi(theta - float(th_d))
+        th_d, om_d = self._orbit(float(t + self.t0))
+        return (theta_d - om_d) + self.lam * wrap_pi(theta - th_d)
 
     def command(self, obs: Observation) -> float:
         s = self.surface(obs.t, obs.theta, obs.theta_d)
         sat = max(-1.0, min(1.0, s / self.phi))
         want = s - self.dt * (self.q * s + self.eta * sat)
-        th_d1, om_d1 = target_trajectory(obs.t + self.dt + self.t0, self.H, self.alpha)
-        th_d1, om_d1 = float(th_d1), float(om_d1)
-        P, A = self.plant.P, self.plant.A
-        theta, theta_d, u0, u_d, step, lam = obs.theta, obs.theta_d, obs.u, obs.u_d, self.step, self.lam
-        best, best_c = math.inf, u0
-        for f in self.frac:
-            c = u0 + f * step
-            th, om, u, w, st, ct = actuator_step(theta, theta_d, u0, u_d, c, P, A)
-            s1 = (om - om_d1) + lam * wrap_pi(th - th_d1)
-            err = abs(s1 - want)
-            if err < best - 1e-15:
-                best, best_c = err, c
-        return best_c
+        th_d1, om_d1 = self._orbit(float(obs.t + self.dt + self.t0))
+        return float(best_setpoint(obs.theta, obs.theta_d, obs.u, obs.u_d, self.step, self.frac, th_d1, om_d1,
+                                   float(want), float(self.lam), self.plant.P, self.plant.A))

@@ -136,17 +136,24 @@ class Plant:
         Returns the step's record: reward, energy, elbow torque M_u at the step's start
         [N m] and servo power M_u * u_d [W] (for the paper model with its constant speed).
         """
-        c = min(max(float(setpoint), self.A[UMIN]), self.A[UMAX])
         th0, om0, u0 = self.theta, self.theta_d, self.u
-        th, om, u, w, st, ct = actuator_step(self.theta, self.theta_d, self.u, self.u_d, c, self.P, self.A)
+        e, r = self.advance(setpoint)
         # mean elbow speed over the step: the servo's average motion
-        w_mean = (u - u0) / self.dt
+        w_mean = (self.u - u0) / self.dt
         torque = float(elbow_torque(th0, om0, u0, w_mean, 0.0, self.P))
+        return {"t": self.t, "theta": self.theta, "theta_d": self.theta_d, "u": self.u, "u_d": self.u_d, "c": self.c,
+                "energy": e, "reward": r, "torque": torque, "power": torque * w_mean, "elbow_speed": w_mean}
+
+    def advance(self, setpoint: float) -> tuple[float, float]:
+        """:meth:`step` without its record: the state moves the same; returns (energy, reward).
+
+        The closed-loop scores (:func:`acrolearn.sim.rollout.evaluate`) need no torque or record."""
+        A = self.A
+        c = min(max(float(setpoint), A[UMIN]), A[UMAX])
+        th, om, u, w, st, ct = actuator_step(self.theta, self.theta_d, self.u, self.u_d, c, self.P, A)
         self.theta, self.theta_d, self.u, self.u_d, self.c = wrap_angle(th), om, u, w, c
         self.t += self.dt
-        e, r = energy_and_reward(om, ct, self.T)
-        return {"t": self.t, "theta": self.theta, "theta_d": om, "u": u, "u_d": w, "c": c, "energy": e,
-                "reward": r, "torque": torque, "power": torque * w_mean, "elbow_speed": w_mean}
+        return energy_and_reward(om, ct, self.T)
 
     def is_paper_model(self) -> bool:
         return self.A[MODEL] == PAPER

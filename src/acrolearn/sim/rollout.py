@@ -90,8 +90,8 @@ def evaluate(controller: ControllerLike, cfg: Config, seconds: float = 1000.0,
     terminal = plant.terminal
     obs = plant.observe()
     for i in range(n):
-        rec = plant.step(controller.command(obs))
-        r = rec["reward"]
+        e, r = plant.advance(controller.command(obs))
+        speed[i] = abs(plant.theta_d)  # before a restart stops link 1
         if plant.state_index() == terminal:
             r = float(plant.T[PENALTY])
             exits += 1
@@ -99,8 +99,7 @@ def evaluate(controller: ControllerLike, cfg: Config, seconds: float = 1000.0,
             if hasattr(controller, "restarted"):
                 controller.restarted()
         rewards[i] = r
-        energy[i] = rec["energy"]
-        speed[i] = abs(rec["theta_d"])
+        energy[i] = e
         obs = plant.observe()
     target = cfg.target_value
     if cfg.task.kind == "energy":

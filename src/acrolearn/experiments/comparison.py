@@ -127,7 +127,7 @@ def run_comparison(actuator: str, policies: dict, gains: dict | None = None, lev
     for s in range(starts):
         specs.append(("smc", gains["smc"], cfg.to_toml(), h0, s, seconds, steady, None))
         keys.append(("smc-from-0.25", lev, h0, s))
-    res = parallel_map(_job, specs, workers)
+    res = parallel_map(_job, specs, workers, chunksize=1)  # one episode per task: they differ in cost by controller
     rows = []
     trajs = {}
     for (name, lev, h0, s), (m, tr) in zip(keys, res, strict=True):

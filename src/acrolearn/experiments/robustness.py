@@ -176,7 +176,10 @@ def run(controllers: dict[str, tuple[str, object, Config]], perturbations=None, 
                     for j, (name, th0) in enumerate(starts):
                         specs.append((kind, par, text, p, lev, j, th0, seconds, last_seconds, observer))
                         keys.append((label, p, lev, r, j, name, len(starts)))
-    res = parallel_map(_job, specs, workers)
+    # one episode per task: the specs run controller by controller, and a sliding-mode episode costs
+    # about 3x a learner's, so the default chunks (a quarter of a worker's share) left one worker idle
+    # for minutes at the end; an episode's spec pickles in well under a millisecond
+    res = parallel_map(_job, specs, workers, chunksize=1)
     rows = [{"controller": k[0], "perturbation": k[1], "level": k[2], "level_name": level_name(k[1], k[2]),
              "seed": k[3] * k[6] + k[4], "run": k[3], "start": k[5], **r} for k, r in zip(keys, res, strict=True)]
     scores: dict = {}

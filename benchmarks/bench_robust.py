@@ -10,6 +10,7 @@ to h >= 0.9 H_d, "--" where it does not swing up within 60 s, and the count of t
 ``sweep``: :func:`acrolearn.experiments.robustness.run` for the given learners (every run) and
 the energy-pumping law and pumping + sliding mode, at lengths shorter than the CLI's defaults,
 printed with the interval, the worst run and the swing-up share; the uptime load is printed.
+``--perturbation imu`` runs through the rig's estimator (``acrolearn.rig.observer.TwinImu``).
 ``tradeoff``: from sweep results (``sweep --out``), each learner's nominal score against its worst
 case (the lowest mean over every level of every perturbation swept, the combination included),
 with their intervals, worst runs and the learner options that differ from the base preset's;
@@ -96,9 +97,14 @@ def sweep(args):
         ctrls["energy pumping"] = ("pumping", g["pumping"], phys)
         ctrls["pumping + sliding mode"] = ("pumping+smc", {"pumping": g["pumping"], "smc": g["smc"], "band": 0.1},
                                            phys)
+    observer = None
+    if "imu" in (args.perturbation or []):  # the rig's sensing (the twin's IMU through the rig's estimator)
+        from acrolearn.rig.observer import TwinImu
+
+        observer = TwinImu()
     t0 = time.perf_counter()
     res = run(ctrls, args.perturbation, random_starts=args.seeds, seconds=args.seconds,
-              last_seconds=args.last_seconds, workers=args.workers)
+              last_seconds=args.last_seconds, workers=args.workers, observer=observer)
     wall = time.perf_counter() - t0
     for label, per in res["summary"].items():
         print(label)

@@ -26,6 +26,7 @@ from acrolearn.control import (
     simulate,
     target_trajectory,
 )
+from acrolearn.control.orbit import wrap_pi
 from acrolearn.control.smc import best_setpoint
 from acrolearn.sim.closedloop import Plant
 
@@ -212,8 +213,9 @@ def test_tune_levels_bad_input_is_one_line_exit_2(capsys):
 
 
 def _smc_command_on_numpy_scalars(ctrl, obs):
-    """The SMC's step as it was written before its candidates became Python floats (numpy
-    scalars, the orbit point converted in the loop): the reference for the faster one."""
+    """The SMC's step as it was first written (a loop in Python over numpy-scalar candidates, the
+    orbit points computed afresh, one ``actuator_step`` call per candidate): the reference for the
+    compiled candidate search."""
     from acrolearn.control.orbit import wrap_pi
     from acrolearn.dynamics.actuators import actuator_step
 
@@ -243,14 +245,19 @@ def test_smc_compiled_candidate_search_picks_the_same_setpoint_bit_for_bit(actua
     plant.reset(0.3, 0.0)
     ctrl.reset(plant)
     rng = np.random.default_rng(7)
+    hits = 0
     for _ in range(300):  # along a closed loop, with a random setpoint now and then to leave the orbit
         obs = plant.observe()
+        cached = ctrl._orbit_at[0] == obs.t + ctrl.t0  # the last step's prediction target is this surface point
+        hits += cached
         c = ctrl.command(obs)
         assert c == _smc_command_on_numpy_scalars(ctrl, obs)
-        s = ctrl.surface(obs.t, obs.theta, obs.theta_d)
+        th_d, om_d = target_trajectory(obs.t + ctrl.t0, ctrl.H, ctrl.alpha)
+        s = (obs.theta_d - float(om_d)) + ctrl.lam * wrap_pi(obs.theta - float(th_d))
         want = s - ctrl.dt * (ctrl.q * s + ctrl.eta * max(-1.0, min(1.0, s / ctrl.phi)))
         th_d1, om_d1 = target_trajectory(obs.t + ctrl.dt + ctrl.t0, ctrl.H, ctrl.alpha)
         args = (obs.theta, obs.theta_d, obs.u, obs.u_d, ctrl.step, ctrl.frac, float(th_d1), float(om_d1), want,
                 ctrl.lam, plant.P, plant.A)
         assert best_setpoint.py_func(*args) == c == best_setpoint(*args)
         plant.step(c if rng.random() > 0.2 else obs.u + rng.uniform(-1, 1) * ctrl.step)
+    assert hits == 299  # every step after the first took its surface point from the cache

@@ -11,6 +11,8 @@ to h >= 0.9 H_d, "--" where it does not swing up within 60 s, and the count of t
 the energy-pumping law and pumping + sliding mode, at lengths shorter than the CLI's defaults,
 printed with the interval, the worst run and the swing-up share; the uptime load is printed.
 ``--perturbation imu`` runs through the rig's estimator (``acrolearn.rig.observer.TwinImu``).
+Each level's difference to the nominal level, paired run by run, is printed and written as
+``paired_to_nominal`` (mean and 95 % BCa interval over the trained runs).
 ``tradeoff``: from sweep results (``sweep --out``), each learner's nominal score against its worst
 case (the lowest mean over every level of every perturbation swept, the combination included),
 with their intervals, worst runs and the learner options that differ from the base preset's;
@@ -106,11 +108,15 @@ def sweep(args):
     res = run(ctrls, args.perturbation, random_starts=args.seeds, seconds=args.seconds,
               last_seconds=args.last_seconds, workers=args.workers, observer=observer)
     wall = time.perf_counter() - t0
+    res["paired_to_nominal"] = paired_to_nominal(res["rows"])
     for label, per in res["summary"].items():
         print(label)
         for p, levels in per.items():
             print(f"  {p:8s} " + "  ".join(f"{k}: {s['mean']:.3f} [{s['ci_low']:.3f}, {s['ci_high']:.3f}] worst "
                                            f"{s['worst_run']:.3f} up {s['swing_up']:.0%}" for k, s in levels.items()))
+            print("           level - nominal, paired over runs: " + "  ".join(
+                f"{k}: {d['mean']:+.3f} [{d['ci_low']:+.3f}, {d['ci_high']:+.3f}]"
+                for k, d in res["paired_to_nominal"][label][p].items()))
     print(f"wall {wall:.0f} s, load {os.getloadavg()}")
     if args.out:
         from acrolearn.provenance import provenance
@@ -119,6 +125,30 @@ def sweep(args):
         with open(args.out, "w") as f:
             json.dump({**provenance(), **res, "learner_options": options, "wall_seconds": wall,
                        "load": os.getloadavg()}, f, indent=1)
+
+
+def paired_to_nominal(rows) -> dict:
+    """Per controller, perturbation and level: each trained run's mean score over the starts at that
+    level minus the same run's at the nominal level, with the mean of these differences and its 95 %
+    BCa interval over the runs (a run's starts are not independent draws; with one run, over the
+    starts, paired start by start)."""
+    from acrolearn.experiments.scoring import summarize
+
+    out: dict = {}
+    keys = sorted({(r["controller"], r["perturbation"]) for r in rows}, key=str)
+    for label, p in keys:
+        mine = [r for r in rows if r["controller"] == label and r["perturbation"] == p]
+        runs = sorted({r["run"] for r in mine})
+        starts = sorted({r["start"] for r in mine})
+        score = {(r["level_name"], r["run"], r["start"]): r["score"] for r in mine}
+        for name in dict.fromkeys(r["level_name"] for r in mine):
+            if name == "nominal":
+                continue
+            diff = [[score[(name, k, j)] - score[("nominal", k, j)] for j in starts] for k in runs]
+            sm = summarize(diff)
+            out.setdefault(label, {}).setdefault(p, {})[name] = {
+                k: sm[k] for k in ("mean", "ci_low", "ci_high", "runs", "starts")}
+    return out
 
 
 def tradeoff(args):

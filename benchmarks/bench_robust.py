@@ -265,15 +265,25 @@ def main():
     co.add_argument("--train-episodes", type=int, default=5)
     co.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "robust-cost.json"))
     args = ap.parse_args()
+    if args.cmd == "sweep":
+        for spec in args.learners:
+            label, eq, path = spec.partition("=")
+            if not (label and eq and path):
+                ap.error(f"sweep: a learner is LABEL=RUN_FOLDER, got {spec!r}")
+    from acrolearn.config.errors import ConfigError
+
     print(f"load {os.getloadavg()}")
-    if args.cmd == "cost":
-        cost(args)
-    elif args.cmd == "starts":
-        starts(args.folders, args.random_starts, args.workers)
-    elif args.cmd == "tradeoff":
-        tradeoff(args)
-    else:
-        sweep(args)
+    try:
+        if args.cmd == "cost":
+            cost(args)
+        elif args.cmd == "starts":
+            starts(args.folders, args.random_starts, args.workers)
+        elif args.cmd == "tradeoff":
+            tradeoff(args)
+        else:
+            sweep(args)
+    except ConfigError as e:  # a bad folder, perturbation or option: its line, exit 2 (the CLI's convention)
+        ap.exit(2, f"{ap.prog}: error: {e}\n")
 
 
 if __name__ == "__main__":
